@@ -1,0 +1,1 @@
+"""The paper's QP agent: cup model, estimator and controller."""
