@@ -1,5 +1,21 @@
-"""suction_gym: a simulated suction cup tilts a block about its edge on a table."""
+"""suction_gym: a simulated suction cup tilts a block about its edge on a table.
+
+``import suction_gym`` registers ``suction_gym/BlockTilt-v0`` with Gymnasium.
+"""
 
 from __future__ import annotations
 
+from gymnasium.envs.registration import register, registry
+
+from suction_gym.perturbations import Perturbation
+from suction_gym.spaces import OBS_SLICES
+from suction_gym.tasks import Task, TaskConfig
+
 __version__ = "0.1.0"
+__all__ = ["OBS_SLICES", "Perturbation", "Task", "TaskConfig"]
+
+if "suction_gym/BlockTilt-v0" not in registry:
+    register(
+        id="suction_gym/BlockTilt-v0",
+        entry_point="suction_gym.envs.block_tilt_v0:BlockTiltEnv",
+    )

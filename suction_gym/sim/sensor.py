@@ -1,0 +1,69 @@
+"""The wrist force-torque sensor: MuJoCo's reading, cup weight compensated, noise and bias."""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import mujoco
+import numpy as np
+from numpy.typing import NDArray
+
+from suction_gym.tasks import Task, TaskConfig
+
+if TYPE_CHECKING:
+    from suction_gym.perturbations import Perturbation
+    from suction_gym.sim.model_builder import SceneIds
+
+
+class ForceTorqueSensor:
+    """A 6-axis F/T sensor between the wrist and the cup, reading in the tool frame.
+
+    The reading is the wrench the cup exerts on the robot about the tool origin, as an
+    ATI sensor reports it after tool-weight compensation: the nominal weight of the
+    mount and the lip (at their rest positions) is removed, then the bias is added and
+    Gaussian noise drawn from the environment's generator.
+    """
+
+    def __init__(self, config: TaskConfig, task: Task) -> None:
+        cup = config.cup
+        self._mass = cup.mount_mass + cup.lip_mass
+        # centre of mass of mount + lip at rest, tool frame
+        com_z = (cup.mount_mass * cup.adaptor_length / 2.0
+                 + cup.lip_mass * (cup.adaptor_length + cup.neutral_length - 0.0015)) / self._mass
+        self._com = np.array([0.0, 0.0, com_z])
+        self._gravity = np.array([0.0, 0.0, -config.gravity])
+        self._default_std = np.array([config.sensor.force_noise_std] * 3 + [config.sensor.torque_noise_std] * 3)
+        self._default_bias = np.asarray(config.sensor.bias, dtype=np.float64)
+        self._std = self._default_std.copy()
+        self._bias = self._default_bias.copy()
+
+    def set_perturbation(self, p: Perturbation) -> None:
+        """Use the episode's bias and noise."""
+        self._bias = self._default_bias + np.asarray(p.ft_bias)
+        if p.ft_noise_std is None:
+            self._std = self._default_std.copy()
+        else:
+            self._std = np.repeat(np.asarray(p.ft_noise_std, dtype=np.float64), 3)
+
+    def reset(self, rng: np.random.Generator) -> None:
+        """Nothing carries over between episodes (kept for drift models)."""
+
+    def true_wrench(self, data: mujoco.MjData, ids: SceneIds) -> NDArray[np.float64]:
+        """Noise-free compensated reading: the cup's wrench on the robot, tool frame."""
+        adr = ids.ft_sensor_adr
+        # MuJoCo reports the wrench the wrist exerts on the mount subtree; the cup's wrench on
+        # the robot is its negative.
+        wrench = -data.sensordata[adr:adr + 6]
+        rotation = data.xmat[ids.mount_body].reshape(3, 3)
+        weight = rotation.T @ (self._mass * self._gravity)  # the weight's pull on the robot
+        compensated = wrench.copy()
+        compensated[:3] -= weight
+        # torque of the weight about the tool origin, com x weight with com = (0, 0, z)
+        z = self._com[2]
+        compensated[3] += z * weight[1]
+        compensated[4] -= z * weight[0]
+        return compensated
+
+    def read(self, data: mujoco.MjData, ids: SceneIds, rng: np.random.Generator) -> NDArray[np.float64]:
+        """One reading: compensated wrench plus bias plus noise."""
+        return self.true_wrench(data, ids) + self._bias + rng.normal(0.0, 1.0, 6) * self._std

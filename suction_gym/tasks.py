@@ -1,0 +1,308 @@
+"""Task presets (YAML under ``configs/tasks``) and the nominal task an agent may know.
+
+A preset is a :class:`TaskConfig`: the block, the cup, the seal, the sensor, the control
+timing, the reference, the reward weights and the failure limits, each a frozen
+dataclass that refuses unknown keys by name. :func:`make_task` turns a preset plus the
+environment's arguments into a :class:`Task`, the nominal geometry in the task frame,
+which is what ``env.unwrapped.task`` exposes and what the agents read. The true,
+perturbed values live only in the simulation.
+
+Task frame: origin on the nominal table top below the block's centre, z up, x pointing
+from the block's centre towards the pivot edge, so that the tilt is always a positive
+rotation about +y about the edge ``x = +a/2`` whatever the tilt direction.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from suction_gym.config import CONFIG_DIR, ConfigError, from_dict, load_yaml
+from suction_gym.sim.cup_kinematics import CUP_NEUTRAL_LENGTH
+from suction_gym.sim.seal import SealLimits, ring_seal_limits
+
+TASK_DIR = CONFIG_DIR / "tasks"
+
+
+@dataclass(frozen=True)
+class BlockConfig:
+    """The block: size along (tilt direction, pivot edge, height) in m, mass in kg."""
+
+    size: tuple[float, ...] = (0.0768, 0.0768, 0.0768)
+    mass: float = 0.108
+    default_finger_offset: float = 0.02304
+    rgba: tuple[float, ...] = (0.72, 0.53, 0.32, 1.0)
+
+
+@dataclass(frozen=True)
+class CupConfig:
+    """The suction cup: geometry, the masses around it and its damping."""
+
+    neutral_length: float = CUP_NEUTRAL_LENGTH
+    adaptor_length: float = 0.025  # tool frame (F/T sensor) to the cup's rigid end, m
+    lip_radius: float = 0.01245  # 0.98 in diameter
+    lip_mass: float = 0.01
+    mount_mass: float = 0.03
+    linear_damping: float = 15.0  # N s / m on the cup's slide joints
+    angular_damping: float = 0.004  # N m s / rad on its hinges
+    linear_armature: float = 0.05  # kg: stabilises the free lip, stiffens the seal weld
+    angular_armature: float = 5e-5  # kg m^2
+
+
+@dataclass(frozen=True)
+class SealConfig:
+    """The vacuum seal (ring-of-contacts limits) and its weld's softness."""
+
+    vacuum_force: float = 12.0
+    friction: float = 0.8
+    solref: tuple[float, ...] = (0.002, 1.0)  # as stiff as the 1 ms timestep allows
+    solimp: tuple[float, ...] = (0.95, 0.99, 0.001, 0.5, 2.0)
+
+
+@dataclass(frozen=True)
+class PadConfig:
+    """The compliant foam pad that a perturbation may glue on the block's top.
+
+    The foam acts in series with the cup through the seal weld, whose time constant
+    it lengthens (MuJoCo's soft constraints: the longer, the softer).
+    """
+
+    solref: tuple[float, ...] = (0.02, 1.0)
+
+
+@dataclass(frozen=True)
+class SensorConfig:
+    """The wrist force-torque sensor's noise (std per reading) and bias."""
+
+    force_noise_std: float = 0.04
+    torque_noise_std: float = 0.0015
+    bias: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+
+
+@dataclass(frozen=True)
+class ControlConfig:
+    """Control timing and the per-step bounds of the wrist's twist increment."""
+
+    timestep: float = 0.001
+    period: float = 0.05
+    motion_fraction: float = 1.0  # share of the period the wrist moves; then it holds
+    motion_profile: str = "linear"  # "linear": constant velocity; "smoothstep": rest to rest
+    seal_check_every: int = 10  # physics steps between seal checks
+    interpolate_every: int = 10  # physics steps between wrist set-points while moving
+    max_step_translation: float = 0.005
+    max_step_rotation: float = 0.1
+    impratio: float = 10.0
+    noslip_iterations: int = 5
+    settle_time: float = 0.2  # s of physics at reset, wrist still
+
+
+@dataclass(frozen=True)
+class ReferenceConfig:
+    """The reference trajectory: ``step_deg`` per control step up to the target."""
+
+    step_deg: float = 1.0
+    hold_steps: int = 20
+
+
+@dataclass(frozen=True)
+class RewardConfig:
+    """Weights of the dense reward terms."""
+
+    tracking_scale_deg: float = 5.0
+    max_contact_force: float = 20.0
+    force_weight: float = 0.5
+    slip_weight: float = 1.0
+    slip_scale: float = 0.001
+    liftoff_weight: float = 0.5
+    failure_penalty: float = 20.0
+
+
+@dataclass(frozen=True)
+class FailureConfig:
+    """Limits beyond which an episode fails."""
+
+    edge_slip: float = 0.005
+    lift_height: float = 0.003
+    fall_angle_margin_deg: float = 35.0
+    off_axis_deg: float = 20.0
+    success_tolerance_deg: float = 3.0
+
+
+@dataclass(frozen=True)
+class TaskConfig:
+    """A task preset: everything the simulation is built from."""
+
+    name: str = "light"
+    block: BlockConfig = field(default_factory=BlockConfig)
+    table_friction: float = 1.0
+    gravity: float = 9.81
+    cup: CupConfig = field(default_factory=CupConfig)
+    seal: SealConfig = field(default_factory=SealConfig)
+    pad: PadConfig = field(default_factory=PadConfig)
+    sensor: SensorConfig = field(default_factory=SensorConfig)
+    control: ControlConfig = field(default_factory=ControlConfig)
+    reference: ReferenceConfig = field(default_factory=ReferenceConfig)
+    reward: RewardConfig = field(default_factory=RewardConfig)
+    failure: FailureConfig = field(default_factory=FailureConfig)
+
+
+def available_tasks() -> list[str]:
+    """Names of the task presets under ``configs/tasks``."""
+    return sorted(p.stem for p in TASK_DIR.glob("*.yaml"))
+
+
+def load_task_config(task: str | Path | TaskConfig) -> TaskConfig:
+    """A preset by name (``"light"``, ``"heavy"``), by YAML path, or as given."""
+    if isinstance(task, TaskConfig):
+        return task
+    path = Path(task)
+    if path.suffix not in (".yaml", ".yml"):
+        path = TASK_DIR / f"{task}.yaml"
+        if not path.is_file():
+            raise ConfigError(f"unknown task {task!r}; available presets: {available_tasks()}")
+    return from_dict(TaskConfig, load_yaml(path), where=str(path))
+
+
+@dataclass(frozen=True)
+class Task:
+    """The nominal task: what a controller may know, in the task frame, SI units.
+
+    Attributes:
+        name: the preset's name.
+        block_size: (a, b, h), along the tilt direction, along the pivot edge, height.
+        block_mass: nominal mass, kg.
+        gravity: m/s^2, acting along -z.
+        friction: nominal block-table friction coefficient.
+        table_height: nominal table-top height (0: the task frame's origin is on it).
+        tilt_direction: "cw" or "ccw" in the world; the task frame makes both a
+            rotation about +y.
+        world_from_task: 3 x 3 rotation of the task frame in the MuJoCo world.
+        finger_offset: where the cup is sealed on the top face, from the centre towards
+            the pivot edge, m.
+        contact_point_object: cup lip centre in the object frame (block centre, axes of
+            the task frame when flat), m.
+        contact_rotation_object: 3 x 3 rotation of the contact frame in the object frame
+            (contact z points into the object).
+        edge_points_object: (2, 3) the two ends of the pivot edge in the object frame.
+        tool_from_rigid_end: offset of the cup's rigid end in the tool frame, m (the
+            tool frame's axes are the contact frame's at rest).
+        cup_neutral_length: rigid end to lip at rest, m.
+        cup_mass: what the F/T compensation removed (mount and lip), kg.
+        seal: the seal's linear wrench limits ``A W <= b`` (contact frame).
+        initial_wrist_position / initial_wrist_quat: nominal start of the wrist (tool
+            frame) in the task frame; quaternion scalar first.
+        reference_angles: reference tilt angle after each control step, rad.
+        target_angle: final tilt, rad.
+        control_period: s per env step.
+        max_step_translation / max_step_rotation: action scale per step, m and rad.
+        max_episode_steps: the episode's length.
+    """
+
+    name: str
+    block_size: NDArray[np.float64]
+    block_mass: float
+    gravity: float
+    friction: float
+    table_height: float
+    tilt_direction: str
+    world_from_task: NDArray[np.float64]
+    finger_offset: float
+    contact_point_object: NDArray[np.float64]
+    contact_rotation_object: NDArray[np.float64]
+    edge_points_object: NDArray[np.float64]
+    tool_from_rigid_end: NDArray[np.float64]
+    cup_neutral_length: float
+    cup_mass: float
+    seal: SealLimits
+    initial_wrist_position: NDArray[np.float64]
+    initial_wrist_quat: NDArray[np.float64]
+    reference_angles: NDArray[np.float64]
+    target_angle: float
+    control_period: float
+    max_step_translation: float
+    max_step_rotation: float
+    max_episode_steps: int
+
+    @property
+    def action_scale(self) -> NDArray[np.float64]:
+        """Per-axis scale from a unit action to a twist increment (m, m, m, rad, rad, rad)."""
+        return np.array([self.max_step_translation] * 3 + [self.max_step_rotation] * 3)
+
+    def reference_angle(self, step: int) -> float:
+        """Reference tilt after ``step`` control steps (holds at the target)."""
+        if step <= 0:
+            return 0.0
+        return float(self.reference_angles[min(step, len(self.reference_angles)) - 1])
+
+    @property
+    def contact_to_tool_distance(self) -> float:
+        """Distance from the lip to the tool frame at rest along the contact z axis, m."""
+        return float(self.tool_from_rigid_end[2] + self.cup_neutral_length)
+
+
+def _frozen(array: NDArray[np.float64]) -> NDArray[np.float64]:
+    array = np.array(array, dtype=np.float64)
+    array.setflags(write=False)
+    return array
+
+
+#: Tool (and contact) frame at rest in the task frame: z pointing down (180 deg about x).
+TOOL_DOWN_QUAT = np.array([0.0, 1.0, 0.0, 0.0])
+
+
+def make_task(
+    config: TaskConfig,
+    finger_offset: float | None = None,
+    tilt_direction: str = "cw",
+    target_angle_deg: float = 60.0,
+) -> Task:
+    """The nominal :class:`Task` for a preset and the environment's arguments."""
+    if tilt_direction not in ("cw", "ccw"):
+        raise ValueError(f"tilt_direction must be 'cw' or 'ccw', got {tilt_direction!r}")
+    if not np.isfinite(target_angle_deg) or not 0.0 < target_angle_deg <= 90.0:
+        raise ValueError(f"target_angle_deg must lie in (0, 90], got {target_angle_deg}")
+    a, b, h = config.block.size
+    offset = config.block.default_finger_offset if finger_offset is None else float(finger_offset)
+    reach = a / 2.0 - config.cup.lip_radius
+    if not np.isfinite(offset) or abs(offset) > reach + 1e-12:
+        raise ValueError(
+            f"finger_offset {offset} m puts the cup lip off the top face; |offset| must be <= {reach:.5f} m"
+        )
+    world_from_task = np.eye(3) if tilt_direction == "cw" else np.diag([-1.0, -1.0, 1.0])
+    step = np.deg2rad(config.reference.step_deg)
+    target = np.deg2rad(target_angle_deg)
+    n_steps = int(np.ceil(target / step - 1e-9))
+    reference = np.minimum(step * np.arange(1, n_steps + 1), target)
+    contact_point = np.array([offset, 0.0, h / 2.0])
+    tool_from_rigid_end = np.array([0.0, 0.0, config.cup.adaptor_length])
+    distance = config.cup.adaptor_length + config.cup.neutral_length
+    wrist_position = np.array([offset, 0.0, h + distance])
+    return Task(
+        name=config.name,
+        block_size=_frozen(config.block.size),
+        block_mass=config.block.mass,
+        gravity=config.gravity,
+        friction=config.table_friction,
+        table_height=0.0,
+        tilt_direction=tilt_direction,
+        world_from_task=_frozen(world_from_task),
+        finger_offset=offset,
+        contact_point_object=_frozen(contact_point),
+        contact_rotation_object=_frozen(np.diag([1.0, -1.0, -1.0])),
+        edge_points_object=_frozen([[a / 2.0, -b / 2.0, -h / 2.0], [a / 2.0, b / 2.0, -h / 2.0]]),
+        tool_from_rigid_end=_frozen(tool_from_rigid_end),
+        cup_neutral_length=config.cup.neutral_length,
+        cup_mass=config.cup.lip_mass + config.cup.mount_mass,
+        seal=ring_seal_limits(config.seal.vacuum_force, config.cup.lip_radius, config.seal.friction),
+        initial_wrist_position=_frozen(wrist_position),
+        initial_wrist_quat=_frozen(TOOL_DOWN_QUAT),
+        reference_angles=_frozen(reference),
+        target_angle=float(target),
+        control_period=config.control.period,
+        max_step_translation=config.control.max_step_translation,
+        max_step_rotation=config.control.max_step_rotation,
+        max_episode_steps=n_steps + config.reference.hold_steps,
+    )
