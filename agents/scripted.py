@@ -71,3 +71,10 @@ class ScriptedTiltAgent:
         action = np.clip(twist / self.task.action_scale, -1.0, 1.0)
         self.info = {"target_angle": reference}
         return action.astype(np.float32)
+
+
+def make_agent(model: str | None = None) -> ScriptedTiltAgent:
+    """Registry factory (``--agent scripted``); the scripted agent has no model."""
+    if model is not None:
+        raise ValueError("the scripted agent takes no --model")
+    return ScriptedTiltAgent()

@@ -15,7 +15,6 @@ import argparse
 import json
 import sys
 import time
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -27,11 +26,8 @@ from tqdm import tqdm
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import suction_gym  # noqa: E402, F401  (registers the environments)
-from agents.scripted import ScriptedTiltAgent  # noqa: E402
+from agents.registry import AGENTS, make_agent  # noqa: E402
 
-AGENTS: dict[str, Callable[[argparse.Namespace], Any]] = {
-    "scripted": lambda args: ScriptedTiltAgent(),
-}
 DEFAULT_AGENT = "scripted"
 
 
@@ -141,7 +137,7 @@ def main(argv: list[str] | None = None) -> int:
     env = gym.make("suction_gym/BlockTilt-v0", task=args.task, finger_offset=args.finger_offset,
                    tilt_direction=args.tilt_direction, target_angle_deg=args.target_angle,
                    perturbation=perturbation)
-    agent = AGENTS[args.agent](args)
+    agent = make_agent(args.agent, args.model)
     name = f"{args.agent}:{args.task}" + "".join(f" {k}={v}" for k, v in perturbation.items())
     episodes = [run_episode(env, agent, args.seed + i)
                 for i in tqdm(range(args.episodes), desc=name, unit="episode")]

@@ -19,7 +19,8 @@ from tqdm import tqdm  # noqa: E402
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import suction_gym  # noqa: E402, F401
-from scripts.evaluate import AGENTS, parse_sets  # noqa: E402
+from agents.registry import AGENTS, make_agent  # noqa: E402
+from scripts.evaluate import parse_sets  # noqa: E402
 
 
 def main() -> None:
@@ -34,7 +35,7 @@ def main() -> None:
     args = parser.parse_args()
     env = gym.make("suction_gym/BlockTilt-v0", task=args.task, perturbation=parse_sets(args.set),
                    render_mode="rgb_array")
-    agent = AGENTS[args.agent](args)
+    agent = make_agent(args.agent, args.model)
     obs, _ = env.reset(seed=args.seed)
     agent.reset(env)
     frames = [env.render()]

@@ -176,11 +176,14 @@ class CupLaw:
                 )
             except ValueError as error:
                 raise ValueError(f"tendon {i}: {error}") from error
+        metadata = raw.get("metadata", {})
+        if not isinstance(metadata, dict):
+            raise ValueError("'metadata' must be an object")
         return cls(
             tendons=tuple(tendons),
             torsion_stiffness=_number(torsion["stiffness"], "torsion stiffness"),
             neutral_length=_number(raw["neutral_length"], "neutral_length"),
-            metadata=dict(raw.get("metadata", {})),
+            metadata=dict(metadata),
         )
 
     def to_dict(self) -> dict[str, Any]:

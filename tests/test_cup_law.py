@@ -1,0 +1,261 @@
+"""The cup law: MuJoCo applies exactly the numpy law; sign, nonlinearity, coupling, passivity; real data."""
+
+from __future__ import annotations
+
+import copy
+import hashlib
+import importlib.util
+import json
+import sys
+from pathlib import Path
+
+import mujoco
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from suction_gym.calibration.real_data import default_real_data_path, load_real_calibration
+from suction_gym.sim.cup_kinematics import CUP_NEUTRAL_LENGTH, joints_to_displacement
+from suction_gym.sim.cup_law import DEFAULT_PARAMS_PATH, CupLaw, holdout_split, nrmse
+
+MM = 1e-3
+JOINTS = ("cup_sx", "cup_sy", "cup_sz", "cup_ax", "cup_ay", "cup_az")
+#: Stated bounds on the real data's 20 % hold-out (seed 0): per-axis NRMSE and mean.
+HOLDOUT_BOUNDS = {"Fx": 0.45, "Fy": 0.40, "Fz": 0.22, "Tx": 0.88, "Ty": 0.97, "Tz": 0.60}
+HOLDOUT_MEAN_BOUND = 0.56
+
+
+@pytest.fixture(scope="module")
+def law() -> CupLaw:
+    return CupLaw.default()
+
+
+def _cup_spec() -> mujoco.MjSpec:
+    """A fixed mount and a lip body with slides x, y, z then hinges x, y, z at the lip centre."""
+    spec = mujoco.MjSpec()
+    spec.option.gravity = [0.0, 0.0, 0.0]
+    mount = spec.worldbody.add_body(name="mount")
+    lip = mount.add_body(name="lip", pos=[0.0, 0.0, CUP_NEUTRAL_LENGTH])
+    lip.add_geom(type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[0.005, 0.0, 0.0], mass=0.01)
+    axes = np.eye(3)
+    for i, name in enumerate(JOINTS):
+        kind = mujoco.mjtJoint.mjJNT_SLIDE if i < 3 else mujoco.mjtJoint.mjJNT_HINGE
+        lip.add_joint(name=name, type=kind, axis=axes[i % 3])
+    return spec
+
+
+def _random_q(rng: np.random.Generator, n: int) -> np.ndarray:
+    """Joint positions over and beyond the data's range, through every dead band."""
+    low = np.array([-6 * MM, -6 * MM, -3 * MM, -0.6, -0.6, -0.15])
+    high = np.array([6 * MM, 6 * MM, 14 * MM, 0.6, 0.6, 0.15])
+    return rng.uniform(low, high, size=(n, 6))
+
+
+def test_mujoco_applies_the_law(law: CupLaw) -> None:
+    spec = _cup_spec()
+    names = law.add_to_spec(spec, list(JOINTS))
+    model = spec.compile()
+    data = mujoco.MjData(model)
+    assert model.ntendon == len(names) == len(law.all_tendons) <= 40
+    assert np.all(model.tendon_stiffnesspoly == 0.0) and np.all(model.tendon_springyield == 0.0)
+    rng = np.random.default_rng(1)
+    for q in _random_q(rng, 200):
+        data.qpos[:] = q
+        mujoco.mj_forward(model, data)
+        np.testing.assert_allclose(data.qfrc_passive, law.joint_forces(q), rtol=0.0, atol=1e-9)
+    data.qpos[:] = 0.0
+    mujoco.mj_forward(model, data)
+    np.testing.assert_allclose(data.qfrc_passive, 0.0, atol=1e-9)
+
+
+def test_equilibrium_with_the_contact_wrench(law: CupLaw) -> None:
+    """The object's wrench -W on the lip balances the tendons: qfrc_passive = J^T W."""
+    spec = _cup_spec()
+    law.add_to_spec(spec, list(JOINTS))
+    model = spec.compile()
+    data = mujoco.MjData(model)
+    lip = model.body("lip").id
+    rng = np.random.default_rng(2)
+    for q in _random_q(rng, 50):
+        data.qpos[:] = q
+        mujoco.mj_forward(model, data)
+        rotation = data.xmat[lip].reshape(3, 3)
+        np.testing.assert_allclose(rotation, Rotation.from_euler("XYZ", q[3:]).as_matrix(), atol=1e-12)
+        np.testing.assert_allclose(data.xpos[lip], q[:3] + [0.0, 0.0, CUP_NEUTRAL_LENGTH], atol=1e-12)
+        wrench = law.contact_wrench(joints_to_displacement(q))
+        applied = np.zeros(model.nv)
+        mujoco.mj_applyFT(
+            model, data, -rotation @ wrench[:3], -rotation @ wrench[3:], data.xpos[lip], lip, applied
+        )
+        np.testing.assert_allclose(data.qfrc_passive + applied, 0.0, atol=1e-9)
+
+
+def _axial(law: CupLaw, pz: float) -> np.ndarray:
+    return law.contact_wrench(np.array([0.0, 0.0, pz, 0.0, 0.0, 0.0]))
+
+
+def test_rest_compression_and_extension(law: CupLaw) -> None:
+    np.testing.assert_allclose(_axial(law, -law.neutral_length), 0.0, atol=1e-12)
+    np.testing.assert_allclose(law.joint_forces(np.zeros(6)), 0.0, atol=1e-12)
+    for pz in (-7.0 * MM, -8.0 * MM):  # compressed: the cup pushes the object
+        assert _axial(law, pz)[2] > 1.0
+    for pz in (-10.0 * MM, -15.0 * MM, -21.0 * MM):  # stretched: it pulls
+        assert _axial(law, pz)[2] < -1.0
+    # the data's shape: about +16.8 N at -7 mm, +4.9 at -8, -2.6 at -10, -9.9 at -22
+    assert 10.0 < _axial(law, -7.0 * MM)[2] < 22.0
+    assert -4.0 < _axial(law, -10.0 * MM)[2] < -1.5
+
+
+def test_nonlinear_bottoming_out(law: CupLaw) -> None:
+    q_compressed = np.array([0.0, 0.0, -1.5 * MM, 0.0, 0.0, 0.0])
+    q_extended = np.array([0.0, 0.0, 8.0 * MM, 0.0, 0.0, 0.0])
+    k_compressed = law.stiffness_matrix(q_compressed)[2, 2]
+    k_extended = law.stiffness_matrix(q_extended)[2, 2]
+    assert k_compressed > 2.0 * k_extended
+    # the same from finite differences of the force
+    step = 0.1 * MM
+    dz = np.array([0.0, 0.0, step, 0.0, 0.0, 0.0])
+    fd = [
+        -(law.joint_forces(q + dz)[2] - law.joint_forces(q - dz)[2]) / (2 * step)
+        for q in (q_compressed, q_extended)
+    ]
+    assert fd[0] > 2.0 * fd[1] > 0.0
+
+
+def test_shear_and_bending_are_coupled(law: CupLaw) -> None:
+    shift = law.joint_forces(np.array([1.0 * MM, 0.0, 0.0, 0.0, 0.0, 0.0]))
+    assert abs(shift[4]) > 1e-3  # a 1 mm lateral shift of the lip loads the y hinge (N·m)
+    stiffness = law.stiffness_matrix(np.zeros(6))
+    correlation = stiffness[0, 4] / np.sqrt(stiffness[0, 0] * stiffness[4, 4])
+    assert abs(correlation) > 0.1
+    # and the coupling changes with compression: the law is not a sum of 1-D springs
+    compressed = law.stiffness_matrix(np.array([0.0, 0.0, -1.5 * MM, 0.0, 0.0, 0.0]))
+    assert compressed[4, 4] > 2.0 * stiffness[4, 4]
+
+
+def test_passive_and_conservative(law: CupLaw) -> None:
+    assert all(t.stiffness >= 0.0 for t in law.all_tendons)
+    rng = np.random.default_rng(3)
+    for hessian in law.stiffness_matrix(_random_q(rng, 100)):
+        assert np.linalg.eigvalsh(hessian).min() > -1e-9
+    # work around a closed loop through the nonlinear region vanishes
+    corners = _random_q(rng, 6)
+    loop = np.vstack([corners, corners[:1]])
+    path = np.concatenate(
+        [np.linspace(a, b, 4000, endpoint=False) for a, b in zip(loop[:-1], loop[1:], strict=True)]
+    )
+    path = np.vstack([path, path[:1]])
+    forces = law.joint_forces(path)
+    segments = np.diff(path, axis=0)
+    work = np.sum(0.5 * (forces[1:] + forces[:-1]) * segments)
+    scale = np.sum(np.abs(forces[1:] * segments))
+    assert abs(work) < 1e-3 * scale
+
+
+def test_stiffness_scaled(law: CupLaw) -> None:
+    q = _random_q(np.random.default_rng(4), 20)
+    softer = law.stiffness_scaled(0.7)
+    np.testing.assert_allclose(softer.joint_forces(q), 0.7 * law.joint_forces(q), rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(softer.joint_forces(np.zeros(6)), 0.0, atol=1e-12)
+    assert softer.torsion_stiffness == pytest.approx(0.7 * law.torsion_stiffness)
+    with pytest.raises(ValueError, match="scale"):
+        law.stiffness_scaled(-1.0)
+
+
+def test_single_and_batch_agree(law: CupLaw) -> None:
+    q = _random_q(np.random.default_rng(5), 5)
+    batch = law.joint_forces(q)
+    for row, expected in zip(q, batch, strict=True):
+        np.testing.assert_allclose(law.joint_forces(row), expected, rtol=1e-12, atol=1e-15)
+    X = joints_to_displacement(q)
+    np.testing.assert_allclose(law.contact_wrench(X)[2], law.contact_wrench(X[2]), atol=1e-15)
+    with pytest.raises(ValueError, match="shape"):
+        law.joint_forces(np.zeros(5))
+
+
+def test_json_round_trip_and_validation(law: CupLaw, tmp_path: Path) -> None:
+    raw = json.loads(DEFAULT_PARAMS_PATH.read_text())
+    assert CupLaw.from_dict(raw) == law
+    assert CupLaw.from_dict(law.to_dict()) == law
+
+    def broken(edit) -> dict:
+        bad = copy.deepcopy(raw)
+        edit(bad)
+        return bad
+
+    cases = {
+        "missing keys": lambda r: r.pop("tendons"),
+        "unknown keys": lambda r: r.update(extra=1),
+        "stiffness must be finite and >= 0": lambda r: r["tendons"][0].update(stiffness=-1.0),
+        "list of 6 numbers": lambda r: r["tendons"][0].update(coef=[1.0, 0.0]),
+        "lo <= hi": lambda r: r["tendons"][0].update(springlength=[0.01, 0.0]),
+        "sentinel": lambda r: r["tendons"][0].update(springlength=[-1.0, -1.0]),
+        "must be a number": lambda r: r["tendons"][1].update(stiffness="stiff"),
+        "neutral length": lambda r: r.update(neutral_length=0.0),
+        "format": lambda r: r.update(format="other"),
+    }
+    for message, edit in cases.items():
+        with pytest.raises(ValueError, match=message):
+            CupLaw.from_dict(broken(edit))
+    path = tmp_path / "law.json"
+    path.write_text("{not json")
+    with pytest.raises(ValueError, match="cannot read cup law file"):
+        CupLaw.from_json(path)
+
+
+def test_add_to_spec_checks_joints(law: CupLaw) -> None:
+    with pytest.raises(ValueError, match="6 joint names"):
+        law.add_to_spec(_cup_spec(), list(JOINTS[:5]))
+    with pytest.raises(ValueError, match="no joint named"):
+        law.add_to_spec(_cup_spec(), [*JOINTS[:5], "missing"])
+
+
+def test_stiffness_stays_simulable(law: CupLaw) -> None:
+    """Along any joint, stiffness with every tendon engaged: <= 2e4 N/m and <= 2 N·m/rad."""
+    bound = np.sum([t.stiffness * np.square(t.coef) for t in law.all_tendons], axis=0)
+    assert np.all(bound[:3] <= 2e4) and np.all(bound[3:] <= 2.0)
+
+
+requires_data = pytest.mark.skipif(
+    default_real_data_path() is None, reason="real cup data not on this machine"
+)
+
+
+@requires_data
+def test_reproduces_the_real_data(law: CupLaw) -> None:
+    path = default_real_data_path()
+    assert law.metadata["data_sha256"] == hashlib.sha256(path.read_bytes()).hexdigest()
+    X, W = load_real_calibration(path)
+    _, test = holdout_split(len(X), 0.2, 0)
+    errors = dict(zip(HOLDOUT_BOUNDS, nrmse(law.contact_wrench(X[test]), W[test]), strict=True))
+    for axis, bound in HOLDOUT_BOUNDS.items():
+        assert errors[axis] < bound, f"{axis}: NRMSE {errors[axis]:.3f} >= {bound}"
+    assert np.mean(list(errors.values())) < HOLDOUT_MEAN_BOUND
+    # the honest figure, fitted on 80 % and tested on 20 %, as committed by the fit script
+    holdout = law.metadata["holdout"]
+    assert holdout["nrmse_law_mean"] < HOLDOUT_MEAN_BOUND
+    assert holdout["nrmse_law_mean"] < holdout["nrmse_global_affine_mean"] - 0.08
+
+
+@requires_data
+@pytest.mark.slow
+def test_fit_script_holdout() -> None:
+    """Refit on 80 % with the script's procedure and score the untouched 20 %."""
+    script = Path(__file__).resolve().parents[1] / "scripts" / "fit_cup_law.py"
+    spec = importlib.util.spec_from_file_location("fit_cup_law", script)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # dataclasses look their module up by name
+    try:
+        spec.loader.exec_module(module)
+    finally:
+        del sys.modules[spec.name]
+    from suction_gym.sim.cup_kinematics import displacement_to_joints, joint_forces_from_wrench
+
+    X, W = load_real_calibration(default_real_data_path())
+    q = displacement_to_joints(X)
+    torsion, _, _ = module.estimate_torsion(q, joint_forces_from_wrench(q, W))
+    train, test = holdout_split(len(X), 0.2, 0)
+    fitted = module.to_cup_law(module.fit_law(q[train], W[train], torsion, budget=28), {})
+    errors = nrmse(fitted.contact_wrench(X[test]), W[test])
+    assert errors.mean() < HOLDOUT_MEAN_BOUND
+    assert len(fitted.all_tendons) <= 40
