@@ -32,7 +32,8 @@ def main() -> None:
     u = env.unwrapped
     obs, _ = env.reset(seed=args.seed)
     episodes, non_finite = 1, 0
-    warnings = np.zeros(len(mujoco.mjtWarning.__members__), dtype=np.int64)
+    names = [n for n in mujoco.mjtWarning.__members__ if n != "mjNWARNING"]
+    warnings = np.zeros(len(names), dtype=np.int64)
     failures: dict[str, int] = {}
     for _ in tqdm(range(args.steps), desc="soak", unit="step", mininterval=1.0):
         obs, _, terminated, truncated, info = u.step(env.action_space.sample())
@@ -44,9 +45,8 @@ def main() -> None:
             obs, _ = u.reset()
             episodes += 1
     warnings += np.array([w.number for w in u.data.warning])
-    names = list(mujoco.mjtWarning.__members__)
     print(f"steps {args.steps}, episodes {episodes}, non-finite observations {non_finite}")
-    print("MuJoCo warnings:", {n: int(c) for n, c in zip(names, warnings, strict=False) if c} or "none")
+    print("MuJoCo warnings:", {n: int(c) for n, c in zip(names, warnings, strict=True) if c} or "none")
     print("episode failures:", failures)
 
 
