@@ -138,6 +138,8 @@ class TaskConfig:
     name: str = "light"
     block: BlockConfig = field(default_factory=BlockConfig)
     table_friction: float = 1.0
+    contact_solref: tuple[float, ...] = (0.004, 1.0)  # block-table: stiff, so the edge barely sinks
+    contact_solimp: tuple[float, ...] = (0.95, 0.99, 0.001, 0.5, 2.0)
     gravity: float = 9.81
     cup: CupConfig = field(default_factory=CupConfig)
     seal: SealConfig = field(default_factory=SealConfig)

@@ -328,3 +328,21 @@ def test_rgb_array_render_headless() -> None:
     env.close()
     assert frame.shape == (120, 160, 3) and frame.dtype == np.uint8
     assert frame.std() > 5.0  # not a blank image
+
+
+@pytest.mark.parametrize("task", ["light", "heavy"])
+def test_the_pivot_edge_sticks_through_a_kinematic_tilt(task: str) -> None:
+    from agents.scripted import ScriptedTiltAgent
+
+    env = gym.make(ENV_ID, task=task, perturbation=QUIET)
+    agent = ScriptedTiltAgent()
+    obs, _ = env.reset(seed=0)
+    agent.reset(env)
+    slips = []
+    for _ in range(40):
+        obs, _, terminated, _, info = env.step(agent.act(obs))
+        slips.append(info["edge_slip"])
+        assert not terminated
+    assert info["object_angle"] == pytest.approx(np.deg2rad(40.0), abs=np.deg2rad(1.5))
+    assert max(slips) < 1e-4  # 0.1 mm: impratio 10, noslip 5 and a stiff contact hold it
+    assert info["edge_lift"] < 1e-4

@@ -129,7 +129,8 @@ def build_spec(
     spec.add_material(name="table_mat", textures=["", "grid"], texrepeat=[8, 8], reflectance=0.05)
     world.add_light(pos=[0.0, -0.4, 0.8], dir=[0.0, 0.5, -1.0], diffuse=[0.8, 0.8, 0.8])
     world.add_geom(name="table", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[0.3, 0.3, 0.01],
-                   material="table_mat", friction=[config.table_friction, 0.005, 0.0001], condim=3)
+                   material="table_mat", friction=[config.table_friction, 0.005, 0.0001], condim=3,
+                   solref=list(config.contact_solref), solimp=list(config.contact_solimp))
     world.add_camera(name="front", pos=[0.0, -0.42, 0.09], xyaxes=[1, 0, 0, 0, 0.2, 1], fovy=35)
 
     if rig:
@@ -141,7 +142,8 @@ def build_spec(
         block.add_freejoint(name="block_free")
         block.add_geom(name="block_geom", type=mujoco.mjtGeom.mjGEOM_BOX, size=[a / 2, b / 2, h / 2],
                        mass=config.block.mass, rgba=list(config.block.rgba),
-                       friction=[config.table_friction, 0.005, 0.0001], condim=3)
+                       friction=[config.table_friction, 0.005, 0.0001], condim=3,
+                   solref=list(config.contact_solref), solimp=list(config.contact_solimp))
         block.add_site(name="block_center", size=[0.002] * 3)
         pad_parent = block
         pad_pos = np.asarray(task.contact_point_object)
