@@ -10,6 +10,7 @@ raw ``mj_step`` calls it contains (the same model and data, stepped by
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import time
 
 import gymnasium as gym
@@ -17,6 +18,7 @@ import mujoco
 import numpy as np
 
 import suction_gym  # noqa: F401
+from suction_gym.tasks import load_task_config
 
 
 def main() -> None:
@@ -24,9 +26,19 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=2000)
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--task", default="light")
+    parser.add_argument("--interpolate-every", type=int, default=None,
+                        help="physics steps between wrist set-points (default: the preset's)")
+    parser.add_argument("--seal-check-every", type=int, default=None,
+                        help="physics steps between seal checks (default: the preset's)")
     args = parser.parse_args()
 
-    env = gym.make("suction_gym/BlockTilt-v0", task=args.task)
+    config = load_task_config(args.task)
+    control = config.control
+    if args.interpolate_every:
+        control = dataclasses.replace(control, interpolate_every=args.interpolate_every)
+    if args.seal_check_every:
+        control = dataclasses.replace(control, seal_check_every=args.seal_check_every)
+    env = gym.make("suction_gym/BlockTilt-v0", task=dataclasses.replace(config, control=control))
     u = env.unwrapped
     model, data = u.model, u.data
     rng = np.random.default_rng(0)
@@ -47,7 +59,8 @@ def main() -> None:
         raw_times.append((time.perf_counter() - start) / args.steps)
     env_step = float(np.median(env_times))
     raw = float(np.median(raw_times))
-    print(f"task {args.task}: frame_skip {u.frame_skip}, timestep {model.opt.timestep * 1e3:.1f} ms")
+    print(f"task {args.task}: frame_skip {u.frame_skip}, timestep {model.opt.timestep * 1e3:.1f} ms, "
+          f"wrist set-point every {control.interpolate_every}, seal check every {control.seal_check_every} steps")
     print(f"env.step            {env_step * 1e6:8.1f} us   {1.0 / env_step:8.0f} steps/s")
     print(f"{u.frame_skip} x raw mj_step   {raw * 1e6:8.1f} us   {1.0 / raw:8.0f} steps/s "
           f"({u.frame_skip / raw:.0f} physics steps/s)")

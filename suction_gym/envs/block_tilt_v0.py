@@ -186,6 +186,7 @@ class BlockTiltEnv(MujocoEnv):
         self._true_seal = ring_seal_limits(self.config.seal.vacuum_force, self.config.cup.lip_radius,
                                            self.config.seal.friction)
         self._seal_A = np.asarray(self._true_seal.A)
+        self._seal_A_weight = self._seal_A[:, :3] * (-self.config.cup.lip_mass * self.config.gravity)
         # the lip's weight in its own frame is -m g (world z in lip axes) = -m g R[2, :]
         self._lip_weight = -self.config.cup.lip_mass * self.config.gravity
         self._seal_b = np.asarray(self._true_seal.b)
@@ -205,6 +206,8 @@ class BlockTiltEnv(MujocoEnv):
                                   f"{control.motion_profile!r}")
             self._motion_chunks.append((fraction, chunk))
         self._quat_buffer = np.zeros(4)
+        self._chunk_fractions = np.array([fraction for fraction, _ in self._motion_chunks])
+        self._x_axis = np.array([1.0, 0.0, 0.0])
         # views into mjData, bound once: the hot loop reads them every few physics steps
         adr = self.ids.lip_sensor_adr
         self._lip_sensor = self.data.sensordata[adr:adr + 6]
@@ -343,20 +346,21 @@ class BlockTiltEnv(MujocoEnv):
         """
         model, d = self.model, self.data
         mocap_pos, mocap_quat = self._mocap_pos, self._mocap_quat
-        start_pos = mocap_pos.copy()
         start_quat = mocap_quat.copy()
+        positions = mocap_pos + self._chunk_fractions[:, None] * delta_position
         angle = math.sqrt(float(delta_rotvec @ delta_rotvec))
-        axis = delta_rotvec / angle if angle > 0 else np.array([1.0, 0.0, 0.0])
+        axis = delta_rotvec / angle if angle > 0 else self._x_axis
         quat_step = self._quat_buffer
+        check_every, check_seal = self._check_every, self._check_seal
         done = 0
-        for s, chunk in self._motion_chunks:
-            mocap_pos[:] = start_pos + s * delta_position
-            mujoco.mju_axisAngle2Quat(quat_step, axis, s * angle)
+        for (fraction, chunk), position in zip(self._motion_chunks, positions, strict=True):
+            mocap_pos[:] = position
+            mujoco.mju_axisAngle2Quat(quat_step, axis, fraction * angle)
             mujoco.mju_mulQuat(mocap_quat, quat_step, start_quat)
             mujoco.mj_step(model, d, nstep=chunk)
             done += chunk
-            if done % self._check_every == 0:
-                self._check_seal()
+            if done % check_every == 0:
+                check_seal()
         self._run_physics(self.frame_skip - done, done)
 
     def _run_physics(self, n_steps: int, done: int | None) -> None:
@@ -385,7 +389,8 @@ class BlockTiltEnv(MujocoEnv):
         eq_active, seal = self._eq_active, self.ids.seal_eq
         if not eq_active[seal]:
             return
-        if (self._seal_A @ self._seal_wrench() > self._seal_b).any():
+        # A W <= b with W = sensor + lip weight, folded: A_s s + A_z z <= b
+        if (self._seal_A @ self._lip_sensor + self._seal_A_weight @ self._lip_world_z > self._seal_b).any():
             eq_active[seal] = False
             if self._failure is None:
                 self._failure = "seal_broken"
