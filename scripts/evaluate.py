@@ -5,6 +5,7 @@ The README's main job. Examples::
     python scripts/evaluate.py                                # default agent on the light block
     python scripts/evaluate.py --agent scripted --task heavy --episodes 5
     python scripts/evaluate.py --set table_z_offset=0.002 --set friction=0.7 --json out.json
+    python scripts/evaluate.py --agent qp --suite paper --episodes 1   # the paper's experiments + figures
 
 Writes ``results.json`` and ``results.md`` into ``--out`` (default ``outputs/evaluate``).
 """
@@ -117,6 +118,137 @@ def markdown_table(rows: list[dict[str, Any]]) -> str:
     return header + "\n".join(lines) + "\n"
 
 
+#: The paper's experiments (Sec. 7.4): (scenario name, env kwargs). Light and heavy blocks
+#: to 60 deg; the calibration errors of Fig. 4 (table +-1, +-2 mm, an 8 mm foam pad); the
+#: seven finger positions of the video for both tilt directions.
+PAPER_FINGER_OFFSETS = (0.02304, 0.01536, 0.00768, 0.0, -0.00768, -0.01536, -0.02304)
+PAPER_CALIBRATION_ERRORS = {
+    "table +1 mm": {"table_z_offset": 0.001},
+    "table -1 mm": {"table_z_offset": -0.001},
+    "table +2 mm": {"table_z_offset": 0.002},
+    "table -2 mm": {"table_z_offset": -0.002},
+    "pad 8 mm": {"pad_thickness": 0.008},
+}
+
+
+def paper_suite() -> list[tuple[str, dict[str, Any]]]:
+    """The scenarios of ``--suite paper``."""
+    scenarios: list[tuple[str, dict[str, Any]]] = [("light", {"task": "light"}), ("heavy", {"task": "heavy"})]
+    for name, perturbation in PAPER_CALIBRATION_ERRORS.items():
+        scenarios.append((f"light, {name}", {"task": "light", "perturbation": perturbation}))
+    for direction in ("cw", "ccw"):
+        for offset in PAPER_FINGER_OFFSETS:
+            scenarios.append((f"light, finger {1e3 * offset:+.2f} mm {direction}",
+                              {"task": "light", "finger_offset": offset, "tilt_direction": direction}))
+    return scenarios
+
+
+def suite_figures(out: Path, episodes: dict[str, list[dict[str, Any]]]) -> list[Path]:
+    """Fig. 3 (angles per step), Fig. 4 (contact wrenches under calibration errors), step times."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    written = []
+    nominal = episodes.get("light", [])
+    if nominal:
+        fig, (ax, ax_err) = plt.subplots(1, 2, figsize=(10, 3.6))
+
+        def aligned(e: dict[str, Any]) -> dict[str, np.ndarray]:
+            # act() estimates the angle at the observation it gets, i.e. before the step
+            actual = np.rad2deg(np.asarray(e["trace"]["angle"]))
+            out = {"actual": actual, "desired": np.rad2deg(np.asarray(e["trace"]["reference"]))}
+            if "estimated_angle" in e["trace"]:
+                before = np.concatenate([[0.0], actual[:-1]])
+                out["estimated"] = np.rad2deg(np.asarray(e["trace"]["estimated_angle"]))
+                out["estimation error"] = before - out["estimated"]
+            out["execution error"] = actual - out["desired"]
+            return out
+
+        series = [aligned(e) for e in nominal]
+        n = min(len(v["actual"]) for v in series)
+        for label in ("actual", "estimated", "desired"):
+            if all(label in v for v in series):
+                steps = np.arange(n) - (1 if label == "estimated" else 0)  # estimates: before the step
+                ax.plot(steps, np.mean([v[label][:n] for v in series], axis=0), label=label)
+        ax.set(xlabel="time step", ylabel="angle (deg)", title="light block: mean over episodes")
+        ax.legend()
+        for label in ("estimation error", "execution error"):
+            if all(label in v for v in series):
+                ax_err.plot(np.mean([v[label][:n] for v in series], axis=0), label=label)
+        ax_err.set(xlabel="time step", ylabel="actual - estimated / desired (deg)", title="errors")
+        ax_err.legend()
+        fig.tight_layout()
+        written.append(out / "fig3_angles.png")
+        fig.savefig(written[-1], dpi=120)
+        plt.close(fig)
+    wrench_runs = {"nominal": nominal, **{name: episodes.get(f"light, {name}", [])
+                                          for name in PAPER_CALIBRATION_ERRORS}}
+    if any(wrench_runs.values()):
+        fig, axes = plt.subplots(2, 3, figsize=(12, 6), sharex=True)
+        labels = ("Fx (N)", "Fy (N)", "Fz (N)", "Tx (N mm)", "Ty (N mm)", "Tz (N mm)")
+        for name, runs in wrench_runs.items():
+            if not runs:
+                continue
+            wrench = np.array(runs[0]["trace"]["seal_wrench"])
+            wrench[:, 3:] *= 1e3
+            for k, axis in enumerate(axes.flat):
+                axis.plot(wrench[:, k], label=name)
+        for k, axis in enumerate(axes.flat):
+            axis.set(ylabel=labels[k], xlabel="time step" if k >= 3 else None)
+        axes.flat[-1].legend(fontsize=8)
+        fig.suptitle("finger contact wrench under calibration errors (light block)")
+        fig.tight_layout()
+        written.append(out / "fig4_contact_wrenches.png")
+        fig.savefig(written[-1], dpi=120)
+        plt.close(fig)
+    times = [1e3 * t for runs in episodes.values() for e in runs for t in e["trace"]["act_time"]]
+    if times:
+        fig, ax = plt.subplots(figsize=(5, 3.4))
+        ax.hist(times, bins=60)
+        ax.axvline(float(np.median(times)), color="k", linestyle="--",
+                   label=f"median {np.median(times):.3f} ms")
+        ax.set(xlabel="act() time (ms)", ylabel="steps", title="controller step time")
+        ax.legend()
+        fig.tight_layout()
+        written.append(out / "step_times.png")
+        fig.savefig(written[-1], dpi=120)
+        plt.close(fig)
+    return written
+
+
+def run_suite(args: argparse.Namespace) -> int:
+    """``--suite paper``: every scenario, results.json, results.md and the figures."""
+    agent = make_agent(args.agent, args.model)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    rows, episodes = [], {}
+    scenarios = paper_suite()
+    bar = tqdm(total=len(scenarios) * args.episodes, desc=f"suite paper ({args.agent})", unit="episode")
+    for name, kwargs in scenarios:
+        env = gym.make("suction_gym/BlockTilt-v0", target_angle_deg=args.target_angle, **kwargs)
+        runs = []
+        for i in range(args.episodes):
+            runs.append(run_episode(env, agent, args.seed + i))
+            bar.update(1)
+        env.close()
+        episodes[name] = runs
+        rows.append(summarise(name, runs))
+    bar.close()
+    results = {"suite": "paper", "agent": args.agent, "rows": rows,
+               "episodes": {name: [{k: v for k, v in e.items() if k != "trace"} for e in runs]
+                            for name, runs in episodes.items()}}
+    (out / "results.json").write_text(json.dumps(results, indent=2))
+    (out / "results.md").write_text(markdown_table(rows))
+    if args.json:
+        Path(args.json).write_text(json.dumps(results, indent=2))
+    figures = suite_figures(out, episodes)
+    print(markdown_table(rows))
+    print(f"wrote {out / 'results.json'}, {out / 'results.md'} and {', '.join(str(f) for f in figures)}")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--agent", default=DEFAULT_AGENT, choices=sorted(AGENTS))
@@ -131,7 +263,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", default="outputs/evaluate")
     parser.add_argument("--json", default=None, help="also write the results JSON here")
+    parser.add_argument("--suite", default=None, choices=["paper"],
+                        help="run a scenario suite instead of one scenario (paper: Sec. 7.4's experiments)")
     args = parser.parse_args(argv)
+    if args.suite == "paper":
+        return run_suite(args)
 
     perturbation = parse_sets(args.set)
     env = gym.make("suction_gym/BlockTilt-v0", task=args.task, finger_offset=args.finger_offset,

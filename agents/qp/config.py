@@ -1,0 +1,185 @@
+"""The QP agent's configuration (``configs/agents/qp.yaml``), frozen and strict."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from suction_gym.config import CONFIG_DIR, ConfigError, from_dict, load_yaml, merge
+
+#: The default config file.
+DEFAULT_CONFIG_PATH = CONFIG_DIR / "agents" / "qp.yaml"
+#: Backends: the fast path, and cvxpy solvers through ``prob.solve``.
+BACKENDS = ("daqp", "clarabel", "cvxopt", "osqp")
+
+
+@dataclass(frozen=True)
+class CalibrationConfig:
+    """Where the cup model's data come from.
+
+    Attributes:
+        n_samples, seed: the rig run (collected once, then cached on disk).
+        cache_dir: cache folder; None: ``$SUCTION_GYM_CACHE`` or ``~/.cache/suction_gym``.
+        dataset: a data-set file (``.npz``) to use instead of the rig.
+        rig: overrides of :class:`suction_gym.calibration.rig.RigConfig` fields.
+        progress: show the rig's progress bar when collecting.
+    """
+
+    n_samples: int = 2000
+    seed: int = 0
+    cache_dir: str | None = None
+    dataset: str | None = None
+    rig: dict[str, Any] = field(default_factory=dict)
+    progress: bool = True
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    """Options of :class:`agents.qp.cup_model.LocallyLinearCupModel` (method, k, ridges...)."""
+
+    method: str = "llr"
+    options: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class EstimatorConfig:
+    """State estimation (paper Sec. 5).
+
+    Attributes:
+        regularization: diagonal of ``Q_v`` (eq. 7) on the block's (v, w), J/m^2 and J/rad^2.
+        inverse: how the measured wrench gives the cup's displacement: ``"model"``
+            (the cup model's inverse query) or ``"newton"`` (one Newton step of the
+            forward model from the predicted displacement).
+        iterations: QP solves per step, relinearising at the new estimate.
+        max_angle_deg: the estimate's upper bound.
+        slope: the cup model's slope used for the energy Hessian and eq. 14:
+            ``"jacobian"`` (its raw local fit) or ``"stiffness"`` (the paper's symmetric
+            positive-definite K); see :mod:`agents.qp.local_model`.
+        linearise_at: where the cup model is linearised: ``"measured"`` (the displacement
+            for the measured wrench) or ``"predicted"`` (the previous estimate's, with
+            the current wrist pose).
+        estimate_contact_offset: also estimate the contact frame's offset along the
+            face normal (Sec. 3.3: contact locations are estimated), within
+            ``max_contact_offset`` (m); ``offset_regularization`` (J/m^2) weighs its change.
+    """
+
+    regularization: tuple[float, ...] = (1e-4, 1e-4, 1e-4, 1e-4, 1e-4, 1e-4)
+    inverse: str = "model"
+    iterations: int = 1
+    max_angle_deg: float = 120.0
+    slope: str = "stiffness"
+    linearise_at: str = "predicted"
+    estimate_contact_offset: bool = True
+    max_contact_offset: float = 0.012
+    offset_regularization: float = 10.0
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    """Control (paper Sec. 6), weights in J per unit squared (SI).
+
+    Attributes:
+        friction: block-table friction coefficient of the cones (eq. 9); None: the task's.
+        relaxed_friction: the coefficient of a second try when the QP is infeasible
+            (None: the task's); no second try unless it exceeds ``friction``.
+        normal_force / late_normal_force: the pivot-edge normal-force threshold per
+            end (eq. 10), N, before and after ``late_angle_deg`` of tilt.
+        seal_margin: share of the seal's limits kept in reserve (eq. 8: A W <= (1 - m) b).
+        velocity_bound_fraction: share of the action scale the wrist may use (eq. 12).
+        max_goal_step_deg: clip of the tilt goal per step (eq. 1).
+        rotation_weight / rotation_gain / rotation_follow: Q_w of eq. 15, the share of the
+            wrist's rotation away from its start to undo per step, and the share of the
+            block's planned rotation the wrist is expected to follow; together the
+            expected w_r.
+        force_change_weight: Q_dlambda of eq. 16 on the edge forces and on the cup wrench
+            (force, torque).
+        velocity_weight: Q_vc of eq. 17 on the wrist's linear and angular velocity.
+        force_weight: Q_lambda of eq. 17 on the edge forces and on the cup wrench (force, torque).
+        fixed_torsion: keep the cup's twist about the contact normal (the paper's cup is
+            5-D compliant; the rig's data hardly span that axis).
+        linearise_at: the cup model's linearisation for eq. 6 and 14: ``"shared"``
+            (the estimator's; with ``estimator.linearise_at: predicted`` that is the
+            displacement predicted from the last estimate and the current wrist pose) or
+            ``"estimate"`` (at the new estimated displacement; one more model query).
+    """
+
+    friction: float | None = None
+    relaxed_friction: float | None = None
+    normal_force: float = 4.0
+    late_normal_force: float = 1.5
+    late_angle_deg: float = 40.0
+    seal_margin: float = 0.2
+    velocity_bound_fraction: float = 0.95
+    max_goal_step_deg: float = 1.0
+    rotation_weight: float = 0.3
+    rotation_gain: float = 0.0
+    rotation_follow: float = 0.7
+    force_change_weight: tuple[float, ...] = (1e-4, 1e-3, 1.0)
+    velocity_weight: tuple[float, ...] = (10.0, 0.05)
+    force_weight: tuple[float, ...] = (1e-6, 1e-6, 1e-4)
+    fixed_torsion: bool = True
+    linearise_at: str = "shared"
+
+
+@dataclass(frozen=True)
+class QPAgentConfig:
+    """The QP agent.
+
+    Attributes:
+        backend: ``"daqp"`` (the compiled problem's matrices, solved directly) or a cvxpy
+            solver through ``prob.solve``: ``"clarabel"``, ``"cvxopt"``, ``"osqp"``.
+        fallback: backend tried when the first fails (None: none).
+        crosscheck: also solve every control QP with the fallback and record the gap.
+    """
+
+    backend: str = "daqp"
+    fallback: str | None = "clarabel"
+    crosscheck: bool = False
+    calibration: CalibrationConfig = field(default_factory=CalibrationConfig)
+    model: ModelConfig = field(default_factory=ModelConfig)
+    estimator: EstimatorConfig = field(default_factory=EstimatorConfig)
+    controller: ControllerConfig = field(default_factory=ControllerConfig)
+
+    def __post_init__(self) -> None:
+        if self.estimator.linearise_at not in ("measured", "predicted"):
+            raise ConfigError(f"estimator.linearise_at must be 'measured' or 'predicted', "
+                              f"got {self.estimator.linearise_at!r}")
+        if self.estimator.slope not in ("jacobian", "stiffness"):
+            raise ConfigError(f"estimator.slope must be 'jacobian' or 'stiffness', got {self.estimator.slope!r}")
+        if self.controller.linearise_at not in ("shared", "estimate"):
+            raise ConfigError(f"controller.linearise_at must be 'shared' or 'estimate', "
+                              f"got {self.controller.linearise_at!r}")
+        for name in ("backend", "fallback"):
+            value = getattr(self, name)
+            if value is not None and value not in BACKENDS:
+                raise ConfigError(f"qp agent {name} must be one of {BACKENDS}, got {value!r}")
+        if self.estimator.inverse not in ("model", "newton"):
+            raise ConfigError(f"estimator.inverse must be 'model' or 'newton', got {self.estimator.inverse!r}")
+        if len(self.estimator.regularization) != 6:
+            raise ConfigError("estimator.regularization needs 6 values")
+        c = self.controller
+        if len(c.force_change_weight) != 3 or len(c.force_weight) != 3 or len(c.velocity_weight) != 2:
+            raise ConfigError("controller force weights need 3 values (edge, cup force, cup torque), "
+                              "velocity_weight 2 (linear, angular)")
+        if not 0.0 <= c.seal_margin < 1.0:
+            raise ConfigError(f"controller.seal_margin must lie in [0, 1), got {c.seal_margin}")
+        if not 0.0 < c.velocity_bound_fraction <= 1.0:
+            raise ConfigError(f"controller.velocity_bound_fraction must lie in (0, 1], got {c.velocity_bound_fraction}")
+
+
+def load_agent_config(source: str | Path | QPAgentConfig | dict[str, Any] | None = None,
+                      **overrides: Any) -> QPAgentConfig:
+    """The config from a YAML path, a mapping or the default file, with nested ``overrides``."""
+    if isinstance(source, QPAgentConfig) and not overrides:
+        return source
+    if isinstance(source, QPAgentConfig):
+        raise ConfigError("overrides need a YAML path or mapping, not a built QPAgentConfig")
+    if source is None:
+        data = load_yaml(DEFAULT_CONFIG_PATH) if DEFAULT_CONFIG_PATH.is_file() else {}
+        where = str(DEFAULT_CONFIG_PATH)
+    elif isinstance(source, dict):
+        data, where = dict(source), "qp agent config"
+    else:
+        data, where = load_yaml(source), str(source)
+    return from_dict(QPAgentConfig, merge(data, overrides), where=where)

@@ -1,0 +1,201 @@
+"""The robust control QP (paper Sec. 6): wrist motion and contact forces for one step.
+
+Variables: the generalized velocity ``v = (v_o, v_r)`` (12, :mod:`agents.qp.kinematics`)
+and the contact forces ``lambda = (f_1, f_2, W_c)`` (12): the table's force on each
+end of the pivot edge (task frame) and the cup's wrench on the block (contact frame,
+about the lip). The QP minimises (eq. 17)
+
+    ΔE(v) + C_rot + C_ct + v^T Q_vc v + lambda^T Q_lambda lambda
+
+with ΔE of eq. 6, C_rot of eq. 15 and C_ct of eq. 16, subject to the tilt goal (eq. 1),
+the octagonal friction cones (eq. 9) and normal-force threshold (eq. 10) at both edge
+ends, the seal's wrench limits (eq. 8: ``A W_c <= (1 - margin) b``, the ring-of-contacts
+model of the task), the edge's velocity constraints (eq. 11, independent rows only),
+the wrist's velocity bounds (eq. 12), the block's force balance (eq. 13) and the cup's
+(eq. 14: ``W_c = K J_X v + W^(t)``, the measured wrench plus the local model's change).
+Written once in cvxpy with Parameters (DPP) and compiled once per episode.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cvxpy as cp
+import numpy as np
+from numpy.typing import NDArray
+
+from agents.qp.config import ControllerConfig
+from agents.qp.fast_qp import CompiledQP, QPResult
+from agents.qp.kinematics import BlockState, BlockTiltKinematics, matrix_to_rotvec
+from agents.qp.local_model import LocalCupModel
+from suction_gym.tasks import Task
+
+Array = NDArray[np.float64]
+
+
+def octagon_directions() -> Array:
+    """The eight ``d_k = (sin(k pi/4), cos(k pi/4))`` of eq. 9."""
+    k = np.arange(1, 9)
+    return np.stack([np.sin(k * np.pi / 4.0), np.cos(k * np.pi / 4.0)], axis=1)
+
+
+def friction_cone_rows(mu: float) -> Array:
+    """Eq. 9 as ``F f >= 0`` (8 x 3) for a force f in a frame whose z is the contact normal."""
+    return np.column_stack([-octagon_directions(), np.full(8, mu)])
+
+
+@dataclass
+class ControlPlan:
+    """One control step's plan."""
+
+    velocity: Array | None  # v (12)
+    forces: Array | None  # lambda (12)
+    goal: float  # planned tilt increment, rad
+    normal_force: float  # threshold used (eq. 10), N
+    result: QPResult
+
+
+class TiltController:
+    """The control QP (see the module docstring)."""
+
+    def __init__(self, kinematics: BlockTiltKinematics, task: Task, config: ControllerConfig) -> None:
+        self.kin = kinematics
+        self.config = config
+        mu = float(task.friction if config.friction is None else config.friction)
+        self.friction = mu
+        self.relaxed_friction = float(task.friction if config.relaxed_friction is None else config.relaxed_friction)
+        self.velocity_bound = np.asarray(task.action_scale, dtype=np.float64) * config.velocity_bound_fraction
+        v = cp.Variable(12, name="v")
+        lam = cp.Variable(12, name="lambda")
+        self.v, self.lam = v, lam
+        self.p_edge = cp.Parameter((5, 6), name="edge_rows")
+        self.p_goal = cp.Parameter(name="goal")
+        self.p_To = cp.Parameter((6, 12), name="T_o")
+        self.p_KJ = cp.Parameter((6, 12), name="K_JX")
+        self.p_W = cp.Parameter(6, name="W")
+        self.p_linear = cp.Parameter(12, name="linear_cost")
+        self.p_LJ = cp.Parameter((6, 12), name="L_JX")
+        self.p_rot = cp.Parameter(3, name="rotation_linear")
+        self.p_dlam = cp.Parameter(12, name="force_change_linear")
+        self.p_threshold = cp.Parameter(nonneg=True, name="normal_threshold")
+        self.p_torsion = cp.Parameter(12, name="torsion_row")
+        self.p_mu = cp.Parameter(nonneg=True, name="friction")
+
+        seal = task.seal
+        seal_A = np.asarray(seal.A, dtype=np.float64)
+        seal_b = np.asarray(seal.b, dtype=np.float64) * (1.0 - config.seal_margin)
+        directions = octagon_directions()
+        gravity = kinematics.gravity_wrench()
+        w_edge, w_force, w_torque = config.force_change_weight
+        self.q_dlam = np.array([w_edge] * 6 + [w_force] * 3 + [w_torque] * 3)
+        r_edge, r_force, r_torque = config.force_weight
+        q_lam = np.array([r_edge] * 6 + [r_force] * 3 + [r_torque] * 3)
+        r_lin, r_ang = config.velocity_weight
+        q_v = np.array([1e-4] * 6 + [r_lin] * 3 + [r_ang] * 3)
+        w_rot = float(config.rotation_weight)
+        self.w_rot = w_rot
+        follow = float(config.rotation_follow)
+        vb = self.velocity_bound
+        cost = (
+            self.p_linear @ v + 0.5 * cp.sum_squares(self.p_LJ @ v)  # eq. 6: ΔE = m g Δh + W^T Δxi + ½ Δxi^T H Δxi
+            # eq. 15: (R v_r - w_r)^T Q_w (R v_r - w_r), w_r = follow * w_o + the rotation back to the start
+            + w_rot * cp.sum_squares(v[9:12] - follow * v[3:6]) - 2.0 * self.p_rot @ (v[9:12] - follow * v[3:6])
+            + cp.quad_form(lam, np.diag(self.q_dlam)) - 2.0 * self.p_dlam @ lam  # eq. 16 (constant dropped)
+            + cp.quad_form(v, np.diag(q_v)) + cp.quad_form(lam, np.diag(q_lam))  # eq. 17 regularisation
+        )
+        constraints = [
+            v[4] == self.p_goal,  # eq. 1: S_v v = v_goal, the tilt rate about the edge
+            self.p_mu * lam[2] >= directions @ lam[0:2],  # eq. 9: mu f_z > d_k . (f_x, f_y), edge end 1
+            self.p_mu * lam[5] >= directions @ lam[3:5],  # eq. 9: edge end 2
+            lam[2] >= self.p_threshold,  # eq. 10: normal force threshold
+            lam[5] >= self.p_threshold,  # eq. 10
+            seal_A @ lam[6:12] <= seal_b,  # eq. 8: the seal's wrench limits
+            self.p_edge @ v[0:6] == 0,  # eq. 11: J_Phi Omega v = 0 (independent rows)
+            v[6:12] <= vb,  # eq. 12: velocity bounds
+            v[6:12] >= -vb,  # eq. 12
+            self.p_To @ lam + gravity == 0,  # eq. 13: force balance on the block
+            lam[6:12] == self.p_KJ @ v + self.p_W,  # eq. 14: lambda_c = K J_X v + T_c W^(t)
+        ]
+        if config.fixed_torsion:
+            # the cup is 5-D compliant (Sec. 7.1): its twist about the contact normal does not change
+            constraints.append(self.p_torsion @ v == 0)
+        self.constraints = constraints
+        self.problem = cp.Problem(cp.Minimize(cost), constraints)
+        self.qp = CompiledQP(self.problem, {"v": v, "lambda": lam})
+        self.previous_forces: Array | None = None
+        self.initial_wrist_rotation: Array | None = None
+        self.relaxed = False
+        self._threshold = float(config.normal_force)
+        self._energy_row = kinematics.potential_energy_row()
+
+    def reset(self, wrist_rotation: Array) -> None:
+        """New episode: forget the previous forces, remember the wrist's start orientation."""
+        self.previous_forces = None
+        self.initial_wrist_rotation = np.asarray(wrist_rotation, dtype=np.float64).copy()
+
+    def threshold(self, angle: float) -> float:
+        """Eq. 10's normal-force threshold at a tilt angle."""
+        c = self.config
+        return c.late_normal_force if angle >= np.deg2rad(c.late_angle_deg) else c.normal_force
+
+    def set_parameters(self, s: BlockState, W: Array, local: LocalCupModel, reference: float) -> float:
+        """Write the parameters for state s, measured wrench W and the local cup model; returns the goal."""
+        kin, c = self.kin, self.config
+        J_X, J_xi = kin.displacement_jacobians(s)
+        max_step = np.deg2rad(c.max_goal_step_deg)
+        goal = min(max(reference - s.angle, -max_step), max_step)
+        self.qp.set(self.p_goal, goal)
+        self.qp.set(self.p_edge, kin.edge_velocity_rows(s))
+        self.qp.set(self.p_To, kin.object_wrench_map(s))
+        self.qp.set(self.p_KJ, local.slope @ J_X)
+        self.qp.set(self.p_torsion, J_xi[5])
+        self.qp.set(self.p_W, W)
+        self.qp.set(self.p_linear, self._energy_row + J_xi.T @ W)
+        self.qp.set(self.p_LJ, local.cholesky @ J_xi)
+        assert self.initial_wrist_rotation is not None, "call reset() first"
+        back = np.zeros(3)
+        if c.rotation_gain:
+            back = -c.rotation_gain * matrix_to_rotvec(s.wrist_rotation @ self.initial_wrist_rotation.T)
+        self.qp.set(self.p_rot, self.w_rot * back)  # eq. 15: expected rotation w_r towards the start
+        previous = self.previous_forces
+        if previous is None:
+            previous = np.concatenate([[0.0, 0.0, 0.5 * kin.weight] * 2, W])
+        previous = previous.copy()
+        previous[6:] = W  # the cup's last wrench is measured
+        self.qp.set(self.p_dlam, self.q_dlam * previous)
+        self._threshold = self.threshold(s.angle)
+        self.qp.set(self.p_threshold, self._threshold)
+        self.qp.set(self.p_mu, self.friction)
+        return goal
+
+    def plan(self, s: BlockState, W: Array, local: LocalCupModel, reference: float, backend: str = "daqp",
+             fallback: str | None = None) -> ControlPlan:
+        """Solve the control QP at state s towards ``reference`` (rad).
+
+        When it is infeasible with the cautious friction cone, it is solved once more
+        with ``relaxed_friction`` (if larger) before giving up.
+        """
+        goal = self.set_parameters(s, W, local, reference)
+        result = self._solve(backend, fallback)
+        self.relaxed = False
+        if not result.ok and self.relaxed_friction > self.friction:
+            self.qp.set(self.p_mu, self.relaxed_friction)
+            self.relaxed = True
+            result = self._solve(backend, fallback)
+        if not result.ok:
+            return ControlPlan(None, None, goal, self._threshold, result)
+        forces = result.values["lambda"]
+        self.previous_forces = forces
+        return ControlPlan(result.values["v"], forces, goal, self._threshold, result)
+
+    def _solve(self, backend: str, fallback: str | None) -> QPResult:
+        result = self.qp.solve(backend)
+        if not result.ok and fallback is not None and fallback != backend:
+            result = self.qp.solve(fallback)
+        return result
+
+    def constraint_violation(self, velocity: Array, forces: Array) -> float:
+        """Largest violation of any constraint at (v, lambda), evaluated by cvxpy."""
+        self.qp.sync_parameters()
+        self.v.value, self.lam.value = velocity, forces
+        return max(float(np.max(np.abs(c.violation()), initial=0.0)) for c in self.constraints)

@@ -1,0 +1,248 @@
+"""A DPP cvxpy problem compiled once, solved fast by DAQP on its own problem matrices.
+
+cvxpy compiles a DPP problem into an affine map from the parameter vector to the data
+of a standard-form QP,
+
+    minimise ½ xᵀ P x + qᵀ x   subject to   A_eq x + b_eq = 0,   A_in x + b_in >= 0,
+
+where x stacks the problem's variables and the auxiliary ones its canonicalisation
+adds (``/work/shared/DESIGN.md``: through ``prob.solve()`` that costs 1.7–3.7 ms per
+solve, nearly all of it Python). :class:`CompiledQP` takes that map once
+(``prob.get_problem_data``), keeps only the tensor rows that parameters or constants
+touch, and per solve does one sparse matrix-vector product into preallocated dense
+arrays and one call of the dense active-set solver DAQP. The same problem can still
+be solved through ``prob.solve`` (Clarabel, CVXOPT, OSQP) for cross-checks and as a
+fallback; both paths see exactly the same problem.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import cvxpy as cp
+import daqp
+import numpy as np
+import scipy.sparse as sp
+from numpy.typing import NDArray
+
+#: DAQP's exit flags that mean a usable solution (optimal, soft-optimal).
+_DAQP_OK = (1, 2)
+#: DAQP ``sense`` flags.
+_EQUALITY = 5
+_INEQUALITY = 0
+_INFINITY = 1e30
+
+
+@dataclass
+class QPResult:
+    """One solve: the variables' values (None when it failed), status and timing."""
+
+    values: dict[str, NDArray[np.float64]] | None
+    status: str
+    ok: bool
+    backend: str
+    solve_time: float  # s, the whole call (matrices + solver)
+    solver_time: float = 0.0  # s, inside the solver only
+    objective: float = float("nan")
+    info: dict[str, float] = field(default_factory=dict)
+
+
+class CompiledQP:
+    """A DPP problem, compiled once, with a fast DAQP path and cvxpy backends.
+
+    Args:
+        problem: the problem; must be DPP (asserted) and a QP (quadratic objective,
+            affine constraints).
+        variables: the variables to return by name.
+    """
+
+    def __init__(self, problem: cp.Problem, variables: dict[str, cp.Variable]) -> None:
+        assert problem.is_dpp(), "the QP must be DPP, or it recompiles at every solve (~15 ms)"
+        self.problem = problem
+        self.variables = dict(variables)
+        start = time.perf_counter()
+        data, _, _ = problem.get_problem_data(cp.CLARABEL)
+        self.compile_time = time.perf_counter() - start
+        prog = data[cp.settings.PARAM_PROB]
+        self._prog = prog
+        n = int(prog.x.size)
+        self.n = n
+        dims = prog.cone_dims
+        if dims.soc or dims.exp or dims.psd or getattr(dims, "p3d", None):
+            raise ValueError("CompiledQP needs a QP: only equality and inequality constraints")
+        self.n_eq, self.n_in = int(dims.zero), int(dims.nonneg)
+        m = self.n_eq + self.n_in
+        self.m = m
+        if prog.P is None:
+            raise ValueError("CompiledQP needs a quadratic objective")
+        # Parameter vector layout (the constant 1 sits at its own column).
+        self._n_params = int(prog.total_param_size) + 1
+        self._param_slices: dict[int, tuple[cp.Parameter, int, int]] = {}
+        self._const_col = None
+        for param_id, col in prog.param_id_to_col.items():
+            if param_id in prog.id_to_param:
+                param = prog.id_to_param[param_id]
+                self._param_slices[param.id] = (param, int(col), int(col + param.size))
+            else:
+                self._const_col = int(col)
+        self._values: dict[int, object] = {}
+        if self._const_col is None:
+            self._const_col = self._n_params - 1
+        self._param_vec = np.zeros(self._n_params)
+        self._param_vec[self._const_col] = 1.0
+        # Dense targets: P (n x n), q (n + 1, the last entry the constant offset), A|b (m x (n + 1)).
+        self._P = np.zeros((n, n), order="F")
+        self._q = np.zeros(n + 1)
+        self._Ab = np.zeros((m, n + 1), order="F")
+        blocks, targets = [], []
+        for name, tensor, dense in (("P", prog.P, self._P), ("q", prog.q, self._q), ("A", prog.A, self._Ab)):
+            tensor = sp.csr_array(tensor)
+            rows = np.flatnonzero(np.diff(tensor.indptr))
+            if name == "P":
+                # DAQP needs the full symmetric H: mirror P if cvxpy kept only one triangle
+                i, j = rows % n, rows // n
+                if not (np.any(i > j) and np.any(i < j)):
+                    off = i != j
+                    blocks.append(tensor[rows])
+                    targets.append((dense, rows))
+                    blocks.append(tensor[rows[off]])
+                    targets.append((dense, j[off] + n * i[off]))
+                    continue
+            blocks.append(tensor[rows])
+            targets.append((dense, rows))
+        self._tensor = sp.csr_array(sp.vstack(blocks, format="csr"))
+        self._targets = []
+        offset = 0
+        for dense, rows in targets:
+            self._targets.append((dense.reshape(-1, order="F"), rows, slice(offset, offset + rows.size)))
+            offset += rows.size
+        # P's tensor holds each entry once per symmetric position (cvxpy's full P); check layout.
+        self._var_cols = {}
+        for name, var in self.variables.items():
+            col = prog.var_id_to_col[var.id]
+            self._var_cols[name] = (int(col), int(col + var.size), var.shape)
+        self._sense = np.concatenate([np.full(self.n_eq, _EQUALITY, dtype=np.int32),
+                                      np.full(self.n_in, _INEQUALITY, dtype=np.int32)])
+        self._upper = np.zeros(m)
+        self._lower = np.zeros(m)
+        self._upper[self.n_eq:] = _INFINITY
+        self.last_x: NDArray[np.float64] | None = None
+
+    # ------------------------------------------------------------------ data
+    def set(self, param: cp.Parameter, value) -> None:
+        """Give ``param`` a value: written straight into the parameter vector (no cvxpy checks).
+
+        cvxpy's own ``Parameter.value`` setter validates every assignment and costs more
+        than a DAQP solve; the cvxpy backends get the values copied in when they solve.
+        """
+        _, start, stop = self._param_slices[param.id]
+        if stop - start == 1:
+            self._param_vec[start] = value
+        else:
+            self._param_vec[start:stop] = np.ravel(value, order="F")
+        self._values[param.id] = value
+
+    def sync_parameters(self) -> None:
+        """Copy the values given by :meth:`set` into the cvxpy Parameters."""
+        for param_id, value in self._values.items():
+            self._param_slices[param_id][0].value = value
+
+    def matrices(self) -> tuple[NDArray[np.float64], ...]:
+        """The current standard-form data ``(P, q, A_eq, b_eq, A_in, b_in)`` (see the module docstring)."""
+        if len(self._values) != len(self._param_slices):
+            missing = [p.name() for pid, (p, _, _) in self._param_slices.items() if pid not in self._values]
+            raise ValueError(f"parameters without a value: {missing}")
+        vec = self._param_vec
+        values = self._tensor @ vec
+        for flat, rows, part in self._targets:
+            flat[rows] = values[part]
+        A, b = self._Ab[:, :-1], self._Ab[:, -1]
+        e = self.n_eq
+        return self._P, self._q[:-1], A[:e], b[:e], A[e:], b[e:]
+
+    def residuals(self, x: NDArray[np.float64]) -> tuple[float, float]:
+        """Largest equality residual and largest inequality violation at the stacked x."""
+        _, _, A_eq, b_eq, A_in, b_in = self.matrices()
+        eq = float(np.max(np.abs(A_eq @ x + b_eq), initial=0.0))
+        ineq = float(np.max(-(A_in @ x + b_in), initial=0.0))
+        return eq, max(ineq, 0.0)
+
+    def _split(self, x: NDArray[np.float64]) -> dict[str, NDArray[np.float64]]:
+        out = {}
+        for name, (start, stop, shape) in self._var_cols.items():
+            out[name] = x[start:stop].reshape(shape, order="F").copy()
+        return out
+
+    # ------------------------------------------------------------------ solving
+    def solve_daqp(self, warm_start: bool = False) -> QPResult:
+        """Solve with DAQP on the compiled matrices (the fast path)."""
+        start = time.perf_counter()
+        P, q, A_eq, b_eq, A_in, b_in = self.matrices()
+        A = self._Ab[:, :-1]
+        b = self._Ab[:, -1]
+        upper, lower = self._upper, self._lower
+        np.negative(b[:self.n_eq], out=upper[:self.n_eq])
+        np.negative(b, out=lower)
+        kwargs = {}
+        if warm_start and self.last_x is not None:
+            kwargs["primal_start"] = self.last_x
+        x, fval, flag, info = daqp.solve(P, q, A, upper, lower, self._sense, **kwargs)
+        elapsed = time.perf_counter() - start
+        ok = flag in _DAQP_OK and bool(np.all(np.isfinite(x)))
+        if ok:
+            self.last_x = x
+        return QPResult(
+            values=self._split(x) if ok else None,
+            status="optimal" if ok else f"daqp_exitflag_{flag}",
+            ok=ok,
+            backend="daqp",
+            solve_time=elapsed,
+            solver_time=float(info.get("solve_time", 0.0)) + float(info.get("setup_time", 0.0)),
+            objective=float(fval) + float(self._q[-1]) if ok else float("nan"),
+            info={"iterations": float(info.get("iterations", 0))},
+        )
+
+    def solve_cvxpy(self, solver: str = cp.CLARABEL, **options) -> QPResult:
+        """Solve through ``prob.solve`` (compiled once, cached by cvxpy) with a conic/QP solver."""
+        start = time.perf_counter()
+        self.sync_parameters()
+        try:
+            self.problem.solve(solver=solver, warm_start=False, **options)
+            status = str(self.problem.status)
+        except cp.error.SolverError as error:
+            status = f"solver_error: {error}"
+        elapsed = time.perf_counter() - start
+        ok = status in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE)
+        values = None
+        if ok:
+            values = {name: np.array(var.value, dtype=np.float64) for name, var in self.variables.items()}
+        stats = self.problem.solver_stats
+        return QPResult(
+            values=values,
+            status=status,
+            ok=ok,
+            backend=str(solver).lower(),
+            solve_time=elapsed,
+            solver_time=float(stats.solve_time or 0.0) if stats is not None and ok else 0.0,
+            objective=float(self.problem.value) if ok else float("nan"),
+        )
+
+    def solve(self, backend: str = "daqp") -> QPResult:
+        """Solve with ``backend``: ``"daqp"`` (fast path) or a cvxpy solver name."""
+        if backend == "daqp":
+            return self.solve_daqp()
+        return self.solve_cvxpy(backend.upper())
+
+    def stacked(self, values: dict[str, NDArray[np.float64]]) -> NDArray[np.float64] | None:
+        """The stacked x of the named variables when they are all of x (else None)."""
+        covered = sum(stop - start for start, stop, _ in self._var_cols.values())
+        if covered != self.n:
+            return None
+        x = np.zeros(self.n)
+        for name, (start, stop, _) in self._var_cols.items():
+            x[start:stop] = np.ravel(values[name], order="F")
+        return x
+
+
+__all__ = ["CompiledQP", "QPResult"]
