@@ -29,7 +29,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import suction_gym  # noqa: E402, F401  (registers the environments)
 from agents.registry import AGENTS, make_agent  # noqa: E402
 
-DEFAULT_AGENT = "scripted"
+DEFAULT_AGENT = "qp"
 
 
 def parse_sets(pairs: list[str]) -> dict[str, Any]:
@@ -51,6 +51,7 @@ def run_episode(env: gym.Env, agent: Any, seed: int) -> dict[str, Any]:
                                    "edge_normal_forces": [], "seal_margin": [], "edge_slip": []}
     total_reward = 0.0
     terminated = truncated = False
+    true_before_act = [info["object_angle"]]  # the state an agent's estimate at act() refers to
     while not (terminated or truncated):
         start = time.perf_counter()
         action = agent.act(obs)
@@ -58,6 +59,7 @@ def run_episode(env: gym.Env, agent: Any, seed: int) -> dict[str, Any]:
         obs, reward, terminated, truncated, info = env.step(action)
         total_reward += reward
         trace["angle"].append(info["object_angle"])
+        true_before_act.append(info["object_angle"])
         trace["reference"].append(info["reference_angle"])
         trace["seal_wrench"].append(info["seal_wrench"].tolist())
         trace["edge_normal_forces"].append(info["edge_normal_forces"].tolist())
@@ -67,7 +69,13 @@ def run_episode(env: gym.Env, agent: Any, seed: int) -> dict[str, Any]:
             if key in getattr(agent, "info", {}):
                 trace.setdefault(key, []).append(agent.info[key])
     act_times = np.array(trace["act_time"])
+    estimation = {}
+    if "estimated_angle" in trace:
+        # the estimate made at act(obs_t) against the true angle at t
+        error = np.rad2deg(np.abs(np.array(trace["estimated_angle"]) - np.array(true_before_act[:-1])))
+        estimation = {"estimation_error_final_deg": float(error[-1]), "estimation_error_max_deg": float(error.max())}
     return {
+        **estimation,
         "seed": seed,
         "success": bool(info["is_success"]),
         "failure": info["failure"],
@@ -100,17 +108,36 @@ def summarise(name: str, episodes: list[dict[str, Any]]) -> dict[str, Any]:
         "max_edge_slip_mm": float(max(e["max_edge_slip_mm"] for e in episodes)),
         "act_time_median_ms": float(np.median([e["act_time_median_ms"] for e in episodes])),
         "act_time_p95_ms": float(np.max([e["act_time_p95_ms"] for e in episodes])),
+        "estimation_error_final_deg": _mean_or_none(episodes, "estimation_error_final_deg"),
+        "estimation_error_max_deg": _max_or_none(episodes, "estimation_error_max_deg"),
     }
+
+
+def _mean_or_none(episodes: list[dict[str, Any]], key: str) -> float | None:
+    values = [e[key] for e in episodes if key in e]
+    return float(np.mean(values)) if values else None
+
+
+def _max_or_none(episodes: list[dict[str, Any]], key: str) -> float | None:
+    values = [e[key] for e in episodes if key in e]
+    return float(np.max(values)) if values else None
+
+
+def _format_estimation(row: dict[str, Any]) -> str:
+    if row.get("estimation_error_final_deg") is None:
+        return "–"
+    return f"{row['estimation_error_final_deg']:.2f} / {row['estimation_error_max_deg']:.2f}"
 
 
 def markdown_table(rows: list[dict[str, Any]]) -> str:
     """The results as a Markdown table."""
-    header = ("| scenario | episodes | success | final angle (°) | max force (N) | min edge N (N) "
-              "| min seal margin | max slip (mm) | act median / p95 (ms) |\n"
-              "|---|---|---|---|---|---|---|---|---|\n")
+    header = ("| scenario | episodes | success | final angle (°) | estimation error final / max (°) "
+              "| max force (N) | min edge N (N) | min seal margin | max slip (mm) | act median / p95 (ms) |\n"
+              "|---|---|---|---|---|---|---|---|---|---|\n")
     lines = [
         f"| {r['scenario']} | {r['episodes']} | {r['success_rate']:.0%} | "
-        f"{r['final_angle_mean_deg']:.2f} ± {r['final_angle_std_deg']:.2f} | {r['max_contact_force_N']:.2f} | "
+        f"{r['final_angle_mean_deg']:.2f} ± {r['final_angle_std_deg']:.2f} | {_format_estimation(r)} | "
+        f"{r['max_contact_force_N']:.2f} | "
         f"{r['min_edge_normal_force_N']:.2f} | {r['min_seal_margin']:.2f} | {r['max_edge_slip_mm']:.2f} | "
         f"{r['act_time_median_ms']:.3f} / {r['act_time_p95_ms']:.3f} |"
         for r in rows
@@ -218,6 +245,27 @@ def suite_figures(out: Path, episodes: dict[str, list[dict[str, Any]]]) -> list[
     return written
 
 
+#: The paper's reported figures (Sec. 7.4) and the suite scenarios they pool.
+PAPER_FIGURES = (
+    ("heavy block, final angle (°)", "62.19 ± 2.11 (10 runs)", ("heavy",)),
+    ("all calibration-error runs, final angle (°)", "63.36 ± 0.86",
+     ("light, table +1 mm", "light, table -1 mm", "light, table +2 mm", "light, table -2 mm", "light, pad 8 mm")),
+)
+
+
+def paper_comparison(episodes: dict[str, list[dict[str, Any]]]) -> str:
+    """The paper's figures beside ours, pooled over the same scenarios."""
+    lines = ["| quantity | paper | ours |", "|---|---|---|"]
+    for label, paper, names in PAPER_FIGURES:
+        finals = [e["final_angle_deg"] for name in names for e in episodes.get(name, [])]
+        if finals:
+            lines.append(f"| {label} | {paper} | {np.mean(finals):.2f} ± {np.std(finals):.2f} ({len(finals)} runs) |")
+    act = [e["act_time_median_ms"] for runs in episodes.values() for e in runs]
+    if act:
+        lines.append(f"| time per step, both QPs (ms) | ≈ 10 (CVXOPT, 2.2 GHz) | {np.median(act):.2f} (whole act()) |")
+    return "\n".join(lines) + "\n"
+
+
 def run_suite(args: argparse.Namespace) -> int:
     """``--suite paper``: every scenario, results.json, results.md and the figures."""
     agent = make_agent(args.agent, args.model)
@@ -240,10 +288,12 @@ def run_suite(args: argparse.Namespace) -> int:
                "episodes": {name: [{k: v for k, v in e.items() if k != "trace"} for e in runs]
                             for name, runs in episodes.items()}}
     (out / "results.json").write_text(json.dumps(results, indent=2))
-    (out / "results.md").write_text(markdown_table(rows))
+    comparison = paper_comparison(episodes)
+    (out / "results.md").write_text(markdown_table(rows) + "\nThe paper's figures beside ours:\n\n" + comparison)
     if args.json:
         Path(args.json).write_text(json.dumps(results, indent=2))
     figures = suite_figures(out, episodes)
+    print(comparison)
     print(markdown_table(rows))
     print(f"wrote {out / 'results.json'}, {out / 'results.md'} and {', '.join(str(f) for f in figures)}")
     return 0
