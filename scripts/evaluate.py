@@ -299,6 +299,31 @@ def run_suite(args: argparse.Namespace) -> int:
     return 0
 
 
+def make_real_env(args: argparse.Namespace, agent: Any) -> tuple[gym.Env, Any]:
+    """The real-hardware env for ``--env real --config RIG``; with ``--twin``, its loopback twin too.
+
+    The block's angle in the real env's info comes from the agent's estimator when it has
+    one (the QP agent's ``info["estimated_angle"]``): a real rig does not measure it.
+    """
+    from suction_gym.hardware import register_real
+    from suction_gym.hardware.config import load_rig_config
+
+    register_real()
+    rig = load_rig_config(args.config)
+    twin, overrides = None, None
+    if args.twin:
+        from suction_gym.hardware.twin import Twin
+
+        twin = Twin(rig).start()
+        overrides = twin.rig_overrides()
+
+    def estimator(obs: Any) -> float | None:
+        return getattr(agent, "info", {}).get("estimated_angle")
+
+    env = gym.make("suction_gym/BlockTiltReal-v0", config=rig, overrides=overrides, angle_estimator=estimator)
+    return env, twin
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--agent", default=DEFAULT_AGENT, choices=sorted(AGENTS))
@@ -313,6 +338,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", default="outputs/evaluate")
     parser.add_argument("--json", default=None, help="also write the results JSON here")
+    parser.add_argument("--env", default="sim", choices=["sim", "real"],
+                        help="sim: BlockTilt-v0; real: BlockTiltReal-v0 on the rig of --config")
+    parser.add_argument("--config", default="configs/real/twin.yaml", help="rig config for --env real")
+    parser.add_argument("--twin", action="store_true",
+                        help="with --env real: serve the rig's loopback digital twin in this process")
     parser.add_argument("--suite", default=None, choices=["paper"],
                         help="run a scenario suite instead of one scenario (paper: Sec. 7.4's experiments)")
     args = parser.parse_args(argv)
@@ -320,14 +350,23 @@ def main(argv: list[str] | None = None) -> int:
         return run_suite(args)
 
     perturbation = parse_sets(args.set)
-    env = gym.make("suction_gym/BlockTilt-v0", task=args.task, finger_offset=args.finger_offset,
-                   tilt_direction=args.tilt_direction, target_angle_deg=args.target_angle,
-                   perturbation=perturbation)
     agent = make_agent(args.agent, args.model)
-    name = f"{args.agent}:{args.task}" + "".join(f" {k}={v}" for k, v in perturbation.items())
-    episodes = [run_episode(env, agent, args.seed + i)
-                for i in tqdm(range(args.episodes), desc=name, unit="episode")]
-    env.close()
+    twin = None
+    if args.env == "real":
+        env, twin = make_real_env(args, agent)
+        name = f"{args.agent}:real:{Path(args.config).stem}"
+    else:
+        env = gym.make("suction_gym/BlockTilt-v0", task=args.task, finger_offset=args.finger_offset,
+                       tilt_direction=args.tilt_direction, target_angle_deg=args.target_angle,
+                       perturbation=perturbation)
+        name = f"{args.agent}:{args.task}" + "".join(f" {k}={v}" for k, v in perturbation.items())
+    try:
+        episodes = [run_episode(env, agent, args.seed + i)
+                    for i in tqdm(range(args.episodes), desc=name, unit="episode")]
+    finally:
+        env.close()
+        if twin is not None:
+            twin.stop()
     row = summarise(name, episodes)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

@@ -1,6 +1,7 @@
 """suction_gym: a simulated suction cup tilts a block about its edge on a table.
 
-``import suction_gym`` registers ``suction_gym/BlockTilt-v0`` with Gymnasium.
+``import suction_gym`` registers ``suction_gym/BlockTilt-v0`` (simulation) and
+``suction_gym/BlockTiltReal-v0`` (the ABB + ATI rig, or its loopback twin) with Gymnasium.
 """
 
 from __future__ import annotations
@@ -18,4 +19,9 @@ if "suction_gym/BlockTilt-v0" not in registry:
     register(
         id="suction_gym/BlockTilt-v0",
         entry_point="suction_gym.envs.block_tilt_v0:BlockTiltEnv",
+    )
+if "suction_gym/BlockTiltReal-v0" not in registry:
+    register(
+        id="suction_gym/BlockTiltReal-v0",
+        entry_point="suction_gym.hardware.real_env:BlockTiltRealEnv",
     )

@@ -1,0 +1,66 @@
+# A template for the paper's physical rig: ABB IRB 120 (IRC5, RobotWare 6) with EGM and
+# RWS, an ATI mini-40 on a Net F/T box, the vacuum valve on a digital output.
+# Fill in the addresses and calibrations of your rig; SI units unless a key says otherwise.
+# Start with `dry_run: true` (connects and observes, never moves or switches anything).
+#
+# Controller side (RobotStudio / the teach pendant), once:
+#   - UDPUC device "EGMsensor": remote address = this PC, remote port = egm.port;
+#   - a RAPID program that runs EGMSetupUC ... \Pose, EGMActPose with the tool whose
+#     TCP is the F/T sensor's tool frame and the correction frame = the egm_from_task
+#     frame below, then EGMRunPose (position guidance) until stopped;
+#   - the vacuum valve's output on vacuum_signal; operating mode AUTO for RWS control.
+name: irb120
+task: light
+tilt_direction: cw
+target_angle_deg: 60
+dry_run: true
+log_dir: outputs/real_logs
+
+egm_from_task: [0.40, 0.0, 0.05, 1.0, 0.0, 0.0, 0.0]   # calibrate: task frame in EGM's frame
+
+egm:
+  host: 0.0.0.0
+  port: 6510
+  realtime_priority: 10
+
+netft:
+  host: 192.168.1.1
+  rdt_port: 49152
+  http_port: 80                   # counts per unit from /netftapi2.xml
+
+rws:
+  host: 192.168.125.1
+  version: 6                      # 6: HTTP + Digest ("Default User"); 7: HTTPS + Basic
+  timeout: 2.0
+  vacuum_signal: Local/DRV_1/DO_VACUUM
+
+wrench:
+  sensor_in_tool: [0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0]
+  tool_mass: 0.04
+  tool_com: [0.0, 0.0, 0.0175]
+  average_samples: 10
+  bias_mode: host
+  bias_samples: 100
+
+safety:
+  workspace_min: [-0.10, -0.08, 0.02]
+  workspace_max: [0.20, 0.08, 0.25]
+  tilt_cone_deg: 75
+  max_step_translation: 0.009
+  max_step_rotation: 0.18
+  max_cycle_translation: 0.0004
+  max_cycle_rotation: 0.008
+  force_hold: 20.0
+  torque_hold: 0.8
+  force_retreat: 30.0
+  torque_retreat: 1.5
+  egm_timeout: 0.1
+  ft_timeout: 0.05
+
+episode:
+  approach_height: 0.02
+  approach_speed: 0.01
+  settle_time: 0.5
+  bias_on_reset: true
+  vacuum_on_close: "off"
+  operator_prompt: true           # ask the operator to place the block between episodes

@@ -1,0 +1,201 @@
+"""Rig configs (``configs/real/*.yaml``): frozen dataclasses that refuse unknown keys by name.
+
+A :class:`RigConfig` says where the controller and the F/T box are and how to talk to
+them, how the wrench is compensated, the safety limits, how an episode starts and
+ends, and (for ``twin.yaml``) how the loopback digital twin behaves. Units are SI
+except where a key's name says otherwise (``*_deg``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from suction_gym.config import CONFIG_DIR, ConfigError, from_dict, load_yaml, merge
+from suction_gym.hardware.egm import EgmConfig
+from suction_gym.hardware.netft import RDT_PORT, NetFTCalibration
+from suction_gym.hardware.rws import RwsConfig
+from suction_gym.hardware.safety import SafetyConfig
+from suction_gym.hardware.wrench_pipeline import WrenchConfig
+
+RIG_DIR = CONFIG_DIR / "real"
+
+
+@dataclass(frozen=True)
+class NetFTConfig:
+    """The Net F/T box: RDT and HTTP addresses, and the calibration if not read from the box."""
+
+    host: str = "192.168.1.1"
+    rdt_port: int = RDT_PORT
+    http_port: int = 80
+    counts_per_force: float | None = None  # None: read /netftapi2.xml
+    counts_per_torque: float | None = None
+    force_unit: str = "N"
+    torque_unit: str = "N-m"
+    http_timeout: float = 1.0
+    buffer_size: int = 256
+    start_timeout: float = 1.0  # s to wait for the first record
+
+    def calibration(self) -> NetFTCalibration | None:
+        if self.counts_per_force is None and self.counts_per_torque is None:
+            return None
+        if self.counts_per_force is None or self.counts_per_torque is None:
+            raise ConfigError("netft: give both counts_per_force and counts_per_torque, or neither")
+        return NetFTCalibration(self.counts_per_force, self.counts_per_torque, self.force_unit, self.torque_unit)
+
+
+@dataclass(frozen=True)
+class EpisodeConfig:
+    """How an episode starts and how the env shuts down.
+
+    Reset: (if not at the start already) vacuum off, back off by ``approach_height``,
+    have the scene reset (``reset_url`` POSTed, or the operator asked on stdin), move
+    above the start pose, bias if commanded, vacuum on, descend, settle.
+    """
+
+    approach_height: float = 0.01  # m above the start pose
+    approach_speed: float = 0.02  # m/s for reset motions
+    settle_time: float = 0.2  # s still before the first observation
+    bias_on_reset: bool = False  # bias the F/T above the block at every reset
+    use_vacuum: bool = True  # switch the vacuum valve over RWS
+    vacuum_on_close: str = "off"  # "off", "on" or "keep"
+    motors_on: bool = True  # switch the motors on over RWS when connecting
+    start_rapid: bool = True  # start the EGM RAPID program when connecting
+    stop_rapid_on_close: bool = True
+    egm_start_timeout: float = 5.0  # s for the EGM stream to come up
+    reset_url: str | None = None  # POSTed to reset the scene between episodes (the twin's /twin/reset-scene)
+    operator_prompt: bool = False  # ask the operator on stdin to reset the block
+    motion_fraction: float = 0.8  # share of the control period the wrist moves in
+    poll_interval: float = 0.002  # s between safety checks while a step runs
+    sigint_handler: bool = True  # shut down cleanly on Ctrl-C
+
+    def __post_init__(self) -> None:
+        if self.vacuum_on_close not in ("off", "on", "keep"):
+            raise ConfigError(f"episode.vacuum_on_close must be 'off', 'on' or 'keep', got {self.vacuum_on_close!r}")
+        if not 0.0 < self.motion_fraction <= 1.0:
+            raise ConfigError(f"episode.motion_fraction must lie in (0, 1], got {self.motion_fraction}")
+
+
+@dataclass(frozen=True)
+class TwinFaultConfig:
+    """Faults the twin injects (all off by default); probabilities per datagram."""
+
+    egm_loss: float = 0.0
+    egm_reorder: float = 0.0
+    egm_delay: float = 0.0  # s added to every EgmRobot
+    egm_silence: bool = False  # no EgmRobot at all
+    egm_garbage: float = 0.0  # EgmRobot replaced by random bytes
+    rdt_loss: float = 0.0
+    rdt_reorder: float = 0.0
+    rdt_delay: float = 0.0
+    rdt_silence: bool = False
+    rdt_garbage: float = 0.0
+    rdt_status: int = 0  # OR-ed into every record's status word
+    rws_auth_failure: bool = False  # every RWS call gets 401
+    rws_delay: float = 0.0  # s before every RWS answer
+    wrench_offset: tuple[float, ...] = (0.0,) * 6  # added to the true wrench (tool frame), e.g. to trip limits
+    feedback_offset: tuple[float, ...] = (0.0, 0.0, 0.0)  # m added to the EGM feedback position (EGM frame)
+
+
+@dataclass(frozen=True)
+class TwinConfig:
+    """The loopback digital twin (``scripts/twin.py``); ports None take the rig's."""
+
+    host: str = "127.0.0.1"
+    egm_client_port: int | None = None  # where EgmRobot goes (None: the rig's egm.port)
+    rdt_port: int | None = None
+    http_port: int | None = None
+    rws_port: int | None = None
+    rdt_rate: float = 1000.0  # records per second
+    egm_from_world: tuple[float, ...] | None = None  # sim world in the EGM frame (None: the rig's belief)
+    sensor_in_tool: tuple[float, ...] | None = None  # None: the rig's wrench.sensor_in_tool
+    sensor_offset: tuple[float, ...] = (0.0,) * 6  # the box's zero offset, sensor frame
+    counts_per_force: float = 1_000_000.0
+    counts_per_torque: float = 1_000.0
+    force_unit: str = "N"
+    torque_unit: str = "N-mm"
+    robot_lag_cycles: int = 1  # cycles between an EgmSensor and the robot reaching it
+    robot_max_speed: float = 0.25  # m/s
+    robot_max_angular_speed: float = 2.0  # rad/s
+    seal_engage_distance: float = 0.0005  # m: the vacuum seals when the lip is this close to its seat
+    motors_on: bool = False
+    rapid_running: bool = False
+    vacuum_on: bool = True
+    realtime_priority: int | None = 10  # SCHED_FIFO of the twin's controller thread
+    seed: int = 0
+    perturbation: dict[str, Any] = field(default_factory=dict)
+    tls_cert: str | None = None  # RW7: certificate and key (None: a self-signed pair is made)
+    tls_key: str | None = None
+    faults: TwinFaultConfig = field(default_factory=TwinFaultConfig)
+
+
+@dataclass(frozen=True)
+class RigConfig:
+    """A rig: task, drivers, wrench pipeline, safety, episode handling (and the twin's settings)."""
+
+    name: str = "rig"
+    task: str = "light"
+    finger_offset: float | None = None
+    tilt_direction: str = "cw"
+    target_angle_deg: float = 60.0
+    max_episode_steps: int | None = None
+    dry_run: bool = False
+    log_dir: str | None = None  # replay logs go to a time-stamped folder under it
+    egm_from_task: tuple[float, ...] = (0.3, 0.0, 0.1, 1.0, 0.0, 0.0, 0.0)  # task frame in the EGM frame
+    egm: EgmConfig = field(default_factory=EgmConfig)
+    netft: NetFTConfig = field(default_factory=NetFTConfig)
+    rws: RwsConfig = field(default_factory=RwsConfig)
+    wrench: WrenchConfig = field(default_factory=WrenchConfig)
+    safety: SafetyConfig = field(default_factory=SafetyConfig)
+    episode: EpisodeConfig = field(default_factory=EpisodeConfig)
+    twin: TwinConfig = field(default_factory=TwinConfig)
+
+
+def available_rigs() -> list[str]:
+    """Names of the rig configs under ``configs/real``."""
+    return sorted(p.stem for p in RIG_DIR.glob("*.yaml"))
+
+
+def rig_path(config: str | Path) -> Path:
+    """A rig name (``twin``) or a YAML path to the YAML path."""
+    path = Path(config)
+    if path.suffix not in (".yaml", ".yml"):
+        path = RIG_DIR / f"{config}.yaml"
+        if not path.is_file():
+            raise ConfigError(f"unknown rig {str(config)!r}; available: {available_rigs()}")
+    return path
+
+
+def load_rig_config(config: str | Path | RigConfig | Mapping[str, Any],
+                    overrides: Mapping[str, Any] | None = None) -> RigConfig:
+    """A rig config by name, path, mapping or as given, with nested ``overrides`` merged in."""
+    if isinstance(config, RigConfig):
+        if not overrides:
+            return config
+        import dataclasses
+
+        data: dict[str, Any] = _as_dict(dataclasses.asdict(config))
+        where = f"rig {config.name}"
+    elif isinstance(config, Mapping):
+        data, where = dict(config), "rig config"
+    else:
+        path = rig_path(config)
+        data, where = load_yaml(path), str(path)
+    if overrides:
+        data = merge(data, overrides)
+    try:
+        return from_dict(RigConfig, data, where=where)
+    except (TypeError, ValueError) as error:
+        if isinstance(error, ConfigError):
+            raise
+        raise ConfigError(f"{where}: {error}") from error
+
+
+def _as_dict(value: Any) -> Any:
+    if isinstance(value, dict):
+        return {k: _as_dict(v) for k, v in value.items()}
+    if isinstance(value, tuple):
+        return list(value)
+    return value

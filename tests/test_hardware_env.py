@@ -1,0 +1,421 @@
+"""suction_gym/BlockTiltReal-v0 through its real drivers against the loopback twin: API, safety, shutdown, logs."""
+
+from __future__ import annotations
+
+import gc
+import json
+import os
+import select
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import suction_gym  # noqa: F401  (registers the simulated env)
+from suction_gym.hardware import REAL_ENV_ID, register_real
+from suction_gym.hardware.egm import decode_robot, decode_sensor
+from suction_gym.hardware.log import EGM, RDT, RX, TX, read_calls, read_datagrams
+from suction_gym.hardware.netft import CMD_SET_SOFTWARE_BIAS, CMD_STOP, STATUS_SATURATION, parse_records
+from suction_gym.hardware.rws import RwsAuthError
+from suction_gym.hardware.twin import Twin, loopback_rig_config
+
+register_real()
+REPO = Path(__file__).resolve().parents[1]
+START_Z = 0.1107  # the light task's nominal wrist height
+# the twin runs in this process, so a pause here (a GC pass, a busy shared machine) pauses the "devices" too:
+# watchdogs a little longer than a real rig's, and objects made so far frozen out of the collector
+WATCHDOGS = {"egm_timeout": 0.15, "ft_timeout": 0.15}
+MODULE_RIG = {
+    "safety": {"workspace_max": [0.20, 0.08, START_Z + 0.015], "tilt_cone_deg": 3.0, "max_step_translation": 0.006,
+               **WATCHDOGS},
+    "episode": {"approach_speed": 0.05, "bias_on_reset": False, "settle_time": 0.1, "sigint_handler": False},
+    "wrench": {"bias_mode": "box"},
+}
+FAST_RIG = {"safety": WATCHDOGS, "episode": {"approach_speed": 0.05, "settle_time": 0.1, "sigint_handler": False}}
+
+
+def _make(twin: Twin, **kwargs) -> gym.Env:
+    return gym.make(REAL_ENV_ID, config=twin.rig, overrides=twin.rig_overrides(), **kwargs)
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _quiet_collector():
+    gc.collect()
+    gc.freeze()
+    yield
+    gc.unfreeze()
+
+
+@pytest.fixture(scope="module")
+def twin():
+    twin = Twin(loopback_rig_config("twin", MODULE_RIG)).start()
+    yield twin
+    twin.stop()
+
+
+@pytest.fixture(scope="module")
+def env(twin):
+    env = _make(twin)
+    yield env
+    env.close()
+
+
+@pytest.fixture()
+def fresh(twin, env):
+    """The module's env reset, every twin fault off before and after."""
+    twin.reset_faults()
+    twin.set_motors(True)
+    env.reset(seed=0)
+    yield env
+    twin.reset_faults()
+    twin.set_motors(True)
+
+
+@pytest.fixture()
+def own_twin():
+    twin = Twin(loopback_rig_config("twin", FAST_RIG)).start()
+    yield twin
+    twin.stop()
+
+
+def _until(predicate, timeout: float = 2.0) -> bool:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        time.sleep(0.01)
+    return bool(predicate())
+
+
+def _assert_shut_down(twin: Twin) -> None:
+    """RDT stopped, RAPID stopped, vacuum off (twin.yaml's vacuum_on_close), EGM silent."""
+    assert _until(lambda: twin.rdt_commands and twin.rdt_commands[-1] == CMD_STOP)
+    assert not twin.streaming and not twin.rapid_running and not twin.vacuum_on
+    replies = twin.egm_replies
+    time.sleep(0.1)
+    assert twin.egm_replies == replies
+
+
+# ---------------------------------------------------------------------- API
+def test_spaces_and_task_equal_the_simulations(twin: Twin) -> None:
+    for kwargs in ({}, {"task": "heavy", "finger_offset": 0.005, "target_angle_deg": 45.0}):
+        sim = gym.make("suction_gym/BlockTilt-v0", **kwargs)
+        real = _make(twin, **kwargs)
+        try:
+            assert real.observation_space == sim.observation_space
+            assert real.action_space == sim.action_space
+            a, b = real.unwrapped.task, sim.unwrapped.task
+            for name in ("name", "block_mass", "finger_offset", "target_angle", "max_episode_steps", "control_period"):
+                assert getattr(a, name) == getattr(b, name), name
+            for name in ("block_size", "reference_angles", "initial_wrist_position", "initial_wrist_quat",
+                         "action_scale", "edge_points_object"):
+                np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
+        finally:
+            real.close()
+            sim.close()
+
+
+def test_reset_observes_what_the_twin_simulates(twin: Twin, fresh: gym.Env) -> None:
+    obs, info = fresh.reset(options={"bias": True})
+    assert fresh.observation_space.contains(obs) and info["fault"] is None and twin.sealed
+    position, quat = twin.robot_pose_task()
+    np.testing.assert_allclose(obs[0:3], position, atol=1e-6)
+    np.testing.assert_allclose(obs[3:7], quat, atol=1e-6)
+    np.testing.assert_allclose(obs[3:7], [0, 1, 0, 0], atol=1e-6)
+    obs, _, terminated, _, info = fresh.step(np.array([0.0, 0.0, -0.2, 0.0, 0.0, 0.0]))  # press 1 mm
+    assert not terminated
+    time.sleep(0.05)
+    obs = fresh.unwrapped._observe()
+    true = twin.true_wrench()
+    assert true[2] < -1.0  # pressing: the cup pushes the tool back (Fz < 0, tool z into the block)
+    np.testing.assert_allclose(obs[7:10], true[:3], atol=0.05 + 0.02 * np.abs(true[:3]).max())
+    np.testing.assert_allclose(obs[10:13], true[3:], atol=0.003)
+    assert info["object_angle"] != info["object_angle"]  # no estimator: NaN
+
+
+# ---------------------------------------------------------------------- commands refused or limited
+def test_nan_and_inf_actions_are_refused_before_anything_is_sent(twin: Twin, fresh: gym.Env) -> None:
+    egm = fresh.unwrapped.egm
+    motion = egm.status().motion_id
+    poses = len(twin.sensor_poses)
+    for bad in ([np.nan, 0, 0, 0, 0, 0], [0, 0, 0, np.inf, 0, 0], [0, 0, 0, 0, 0, -np.inf]):
+        with pytest.raises(ValueError, match="finite"):
+            fresh.step(np.array(bad))
+    with pytest.raises(ValueError, match="shape"):
+        fresh.step(np.zeros(5))
+    time.sleep(0.03)
+    assert egm.status().motion_id == motion
+    assert len({tuple(p.round(9)) for _, p, _ in list(twin.sensor_poses)[poses:]}) <= 1  # the set-point stayed
+    assert not fresh.step(np.zeros(6))[2]  # the env goes on
+
+
+def test_step_and_cycle_motion_limits(twin: Twin, fresh: gym.Env) -> None:
+    before = fresh.unwrapped._cmd_p.copy()
+    first = len(twin.sensor_poses)
+    _, _, terminated, _, info = fresh.step(np.array([1.0, -1.0, 0.0, 0.0, 0.0, 0.0]))  # 7.1 mm > 6 mm per step
+    assert not terminated and info["step_clamped"]
+    assert np.linalg.norm(info["commanded_position"] - before) == pytest.approx(0.006, abs=1e-9)
+    streamed = np.array([p for _, p, _ in list(twin.sensor_poses)[first:]])
+    cycle = np.linalg.norm(np.diff(streamed, axis=0), axis=1)
+    assert cycle.max() <= fresh.unwrapped.safety.max_cycle_translation + 1e-9  # 0.5 mm per 4 ms
+    assert fresh.unwrapped.egm.status().rate_limited > 0
+    position, _ = twin.robot_pose_task()
+    np.testing.assert_allclose(position, info["commanded_position"], atol=5e-4)  # and the robot got there
+
+
+def test_workspace_box_refuses_a_commanded_pose(twin: Twin, fresh: gym.Env) -> None:
+    up = np.array([0.0, 0.0, 1.0, 0.0, 0.0, 0.0])  # 5 mm up per step; the box ends 15 mm above the start
+    for _ in range(3):
+        _, _, terminated, _, info = fresh.step(up)
+        assert not terminated, info["fault"]
+    time.sleep(0.03)
+    held = twin.robot_pose_task()[0]
+    _, reward, terminated, _, info = fresh.step(up)
+    assert terminated and info["fault"].startswith("workspace:") and "box" in info["fault"]
+    assert info["reward_terms"]["failure"] < 0
+    np.testing.assert_allclose(twin.robot_pose_task()[0], held, atol=2e-4)  # nothing was sent
+    with pytest.raises(RuntimeError, match="reset"):
+        fresh.step(np.zeros(6))
+
+
+def test_tilt_cone_refuses_a_commanded_pose(twin: Twin, fresh: gym.Env) -> None:
+    motion = fresh.unwrapped.egm.status().motion_id
+    _, _, terminated, _, info = fresh.step(np.array([0.0, 0.0, 0.0, 0.0, 1.0, 0.0]))  # 5.7 deg > the 3 deg cone
+    assert terminated and "cone" in info["fault"]
+    assert fresh.unwrapped.egm.status().motion_id == motion
+
+
+def test_measured_pose_outside_the_box_is_a_fault_and_the_robot_holds(twin: Twin, fresh: gym.Env) -> None:
+    twin.faults.feedback_offset = (0.0, 0.0, 0.03)  # the controller reports the wrist 3 cm higher
+    _, _, terminated, _, info = fresh.step(np.array([0.5, 0.0, 0.0, 0.0, 0.0, 0.0]))
+    assert terminated and info["fault"] == "egm:measured_pose_unsafe"
+    time.sleep(0.03)  # the robot reaches the held set-point (it lags a cycle)
+    held = twin.robot_pose_task()[0]
+    time.sleep(0.1)
+    np.testing.assert_allclose(twin.robot_pose_task()[0], held, atol=1e-9)
+
+
+# ---------------------------------------------------------------------- watchdogs and device states
+@pytest.mark.parametrize(("fault", "expected"), [
+    ({"egm_silence": True}, "egm_timeout"),
+    ({"rdt_silence": True}, "ft_timeout"),
+    ({"rdt_status": STATUS_SATURATION}, "ft_status:"),
+])
+def test_watchdogs_and_status_word_end_the_episode_and_the_robot_holds(twin: Twin, fresh: gym.Env, fault: dict,
+                                                                      expected: str) -> None:
+    fresh.step(np.zeros(6))
+    twin.faults.update(**fault)
+    start = time.monotonic()
+    for _ in range(10):
+        _, _, terminated, _, info = fresh.step(np.array([0.6, 0.0, 0.0, 0.0, 0.0, 0.0]))
+        if terminated:
+            break
+    assert terminated and info["fault"].startswith(expected), info["fault"]
+    assert time.monotonic() - start < fresh.unwrapped.safety.ft_timeout + 0.15
+    if "rdt_status" in fault:
+        assert "saturation" in info["fault"]
+    time.sleep(0.03)
+    held = twin.robot_pose_task()[0]
+    time.sleep(0.1)
+    np.testing.assert_allclose(twin.robot_pose_task()[0], held, atol=1e-9)
+
+
+def test_no_motion_while_motors_are_off(twin: Twin, fresh: gym.Env) -> None:
+    twin.set_motors(False)
+    time.sleep(0.02)
+    before = twin.robot_pose_task()[0]
+    motion = fresh.unwrapped.egm.status().motion_id
+    _, _, terminated, _, info = fresh.step(np.array([1.0, 0.0, 0.0, 0.0, 0.0, 0.0]))
+    assert terminated and info["fault"] == "motors_off"
+    assert fresh.unwrapped.egm.status().motion_id == motion
+    np.testing.assert_allclose(twin.robot_pose_task()[0], before, atol=1e-9)
+    twin.set_motors(True)
+    fresh.reset()  # comes back once the motors are on
+
+
+@pytest.mark.parametrize("level", ["hold", "retreat"])
+def test_wrench_limits_hold_or_retreat_then_end_the_episode(twin: Twin, fresh: gym.Env, level: str) -> None:
+    fresh.step(np.zeros(6))
+    force = -30.0 if level == "hold" else -45.0  # beyond 25 N (hold) or 40 N (retreat)
+    before = twin.robot_pose_task()[0]
+    twin.faults.wrench_offset = (0.0, 0.0, force, 0.0, 0.0, 0.0)
+    _, reward, terminated, _, info = fresh.step(np.array([0.2, 0.0, 0.0, 0.0, 0.0, 0.0]))
+    assert terminated and info["fault"] == f"wrench_{level}"
+    assert info["reward_terms"]["force"] < 0
+    time.sleep(0.1 if level == "hold" else 0.7)
+    after = twin.robot_pose_task()[0]
+    if level == "hold":
+        assert after[2] == pytest.approx(before[2], abs=2e-4)
+    else:  # backed off 1 cm along the tool's -z (up) with the vacuum released
+        assert after[2] - before[2] == pytest.approx(0.01, abs=1e-3)
+        assert not twin.vacuum_on
+
+
+def test_bias_only_when_commanded(twin: Twin, fresh: gym.Env) -> None:
+    pipeline = fresh.unwrapped.pipeline
+    biases = twin.rdt_commands.count(CMD_SET_SOFTWARE_BIAS)
+    bias = pipeline.bias.copy()
+    fresh.step(np.zeros(6))
+    fresh.reset()
+    fresh.reset(options={"bias": False})
+    assert twin.rdt_commands.count(CMD_SET_SOFTWARE_BIAS) == biases
+    np.testing.assert_array_equal(pipeline.bias, bias)
+    fresh.reset(options={"bias": True})
+    assert twin.rdt_commands.count(CMD_SET_SOFTWARE_BIAS) == biases + 1
+    with pytest.raises(ValueError, match="unknown"):
+        fresh.reset(options={"bais": True})
+
+
+def test_lossy_reordering_network_with_garbage_is_counted_and_survived(twin: Twin, fresh: gym.Env) -> None:
+    twin.faults.update(egm_loss=0.05, egm_reorder=0.05, egm_garbage=0.03, rdt_loss=0.05, rdt_reorder=0.05,
+                       rdt_garbage=0.03)
+    for _ in range(12):
+        _, _, terminated, _, info = fresh.step(np.zeros(6))
+        assert not terminated, info["fault"]
+    egm, netft = info["egm"], info["netft"]
+    assert egm["missed"] > 0 and egm["late"] > 0 and egm["malformed"] > 0
+    assert netft["gaps"] > 0 and netft["late"] > 0 and netft["malformed"] > 0
+
+
+# ---------------------------------------------------------------------- shutdown, dry run, logs
+def test_close_shuts_down_cleanly_and_logs_everything_for_replay(own_twin: Twin, tmp_path: Path) -> None:
+    env = _make(own_twin, log_dir=tmp_path)
+    env.reset(seed=0)
+    for _ in range(3):
+        env.step(np.array([0.2, 0.0, -0.2, 0.0, 0.0, 0.0]))
+    folder = env.unwrapped.log_folder
+    env.close()
+    env.close()  # idempotent
+    _assert_shut_down(own_twin)
+    with pytest.raises(RuntimeError, match="shut down"):
+        env.reset()
+    egm = list(read_datagrams(folder / "egm.bin"))
+    assert sum(d.direction == TX for d in egm) > 100
+    for d in egm:
+        assert d.channel == EGM
+        (decode_sensor if d.direction == TX else decode_robot)(d.payload)
+    rdt = list(read_datagrams(folder / "rdt.bin"))
+    assert sum(len(parse_records(d.payload)) for d in rdt if d.direction == RX) > 300
+    assert any(d.direction == TX for d in rdt) and all(d.channel == RDT for d in rdt)
+    calls = read_calls(folder / "rws.jsonl")
+    assert any(c.get("path", "").startswith("/rw/iosystem/signals") for c in calls)
+    assert calls[-1] == {**calls[-1], "event": "shutdown", "reason": "close"}
+
+
+def test_an_exception_inside_step_shuts_down_cleanly(own_twin: Twin) -> None:
+    calls = []
+
+    def broken_estimator(obs: np.ndarray) -> float:
+        calls.append(obs)
+        if len(calls) > 2:
+            raise ZeroDivisionError("estimator bug")
+        return 0.0
+
+    env = _make(own_twin, angle_estimator=broken_estimator)
+    env.reset(seed=0)
+    env.step(np.zeros(6))
+    with pytest.raises(ZeroDivisionError):
+        env.step(np.zeros(6))
+    _assert_shut_down(own_twin)
+    assert "ZeroDivisionError" in env.unwrapped.shutdown_reason
+    with pytest.raises(RuntimeError, match="shut down"):
+        env.step(np.zeros(6))
+    env.close()
+
+
+def test_sigint_shuts_down_cleanly(own_twin: Twin) -> None:
+    script = textwrap.dedent(f"""
+        import json, sys, time
+        sys.path.insert(0, {str(REPO)!r})
+        import gymnasium as gym
+        import numpy as np
+        from suction_gym.hardware import register_real
+        from suction_gym.hardware.config import load_rig_config
+        register_real()
+        rig, overrides = json.loads(sys.argv[1]), json.loads(sys.argv[2])
+        rig["episode"]["sigint_handler"] = True
+        env = gym.make("suction_gym/BlockTiltReal-v0", config=rig, overrides=overrides)
+        env.reset(seed=0)
+        print("READY", flush=True)
+        while True:
+            env.step(np.zeros(6))
+    """)
+    import dataclasses
+
+    from suction_gym.hardware.config import _as_dict
+
+    rig = _as_dict(dataclasses.asdict(own_twin.rig))
+    process = subprocess.Popen([sys.executable, "-c", script, json.dumps(rig), json.dumps(own_twin.rig_overrides())],
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=REPO,
+                               env={**os.environ, "PYTHONPATH": str(REPO)})
+    try:
+        line = ""
+        deadline = time.monotonic() + 40
+        while "READY" not in line and time.monotonic() < deadline and process.poll() is None:
+            ready, _, _ = select.select([process.stdout], [], [], max(0.0, deadline - time.monotonic()))
+            if ready:
+                line = process.stdout.readline()
+        assert "READY" in line, process.stderr.read() if process.poll() is not None else "no READY"
+        time.sleep(0.2)
+        assert own_twin.streaming and own_twin.rapid_running
+        process.send_signal(signal.SIGINT)
+        _, stderr = process.communicate(timeout=20)
+    finally:
+        if process.poll() is None:
+            process.kill()
+    assert "KeyboardInterrupt" in stderr
+    _assert_shut_down(own_twin)
+
+
+def test_dry_run_observes_but_never_moves_or_switches(own_twin: Twin) -> None:
+    own_twin.set_motors(True)
+    own_twin.rapid_running = True  # the operator started the EGM program by hand
+    env = _make(own_twin, dry_run=True)
+    try:
+        obs, info = env.reset(seed=0)
+        start = own_twin.robot_pose_task()[0]
+        for _ in range(5):
+            obs, _, terminated, _, info = env.step(np.array([1.0, 0.0, 0.0, 0.0, 0.0, 0.0]))
+            assert not terminated, info["fault"]
+        assert info["dry_run"] and info["commanded_position"][0] - start[0] == pytest.approx(0.025, abs=1e-6)
+        np.testing.assert_allclose(own_twin.robot_pose_task()[0], start, atol=1e-9)
+        np.testing.assert_allclose(obs[0:3], start, atol=1e-6)
+    finally:
+        env.close()
+    assert all(method == "GET" for method, _ in own_twin.rws_calls)  # no motors, RAPID or vacuum writes
+    assert own_twin.vacuum_on and own_twin.rapid_running
+
+
+def test_authentication_failure_stops_the_reset_cleanly(own_twin: Twin) -> None:
+    own_twin.faults.rws_auth_failure = True
+    env = _make(own_twin)
+    with pytest.raises(RwsAuthError):
+        env.reset(seed=0)
+    with pytest.raises(RuntimeError, match="shut down"):
+        env.reset(seed=0)
+    env.close()
+
+
+def test_robotware7_rig_runs_over_https_with_basic_auth() -> None:
+    rig = loopback_rig_config("twin", {**FAST_RIG, "rws": {"version": 7, "vacuum_signal": "EtherCAT/DSQC1030/DO_VAC"}})
+    twin = Twin(rig).start()
+    try:
+        env = _make(twin)
+        try:
+            env.reset(seed=0)
+            for _ in range(2):
+                assert not env.step(np.array([0.2, 0.0, 0.0, 0.0, 0.0, 0.0]))[2]
+        finally:
+            env.close()
+        paths = {path.split("?")[0] for _, path in twin.rws_calls}
+        assert {"/rw/panel/ctrl-state", "/rw/rapid/execution/start", "/rw/rapid/execution/stop",
+                "/rw/iosystem/signals/EtherCAT/DSQC1030/DO_VAC/set-value"} <= paths
+        _assert_shut_down(twin)
+    finally:
+        twin.stop()
