@@ -165,8 +165,13 @@ def test_step_and_cycle_motion_limits(twin: Twin, fresh: gym.Env) -> None:
     cycle = np.linalg.norm(np.diff(streamed, axis=0), axis=1)
     assert cycle.max() <= fresh.unwrapped.safety.max_cycle_translation + 1e-9  # 0.5 mm per 4 ms
     assert fresh.unwrapped.egm.status().rate_limited > 0
+    # and the robot got there (rate-limited at 0.5 mm per 4 ms cycle: allow a loaded machine a moment)
+    deadline = time.monotonic() + 1.0
     position, _ = twin.robot_pose_task()
-    np.testing.assert_allclose(position, info["commanded_position"], atol=5e-4)  # and the robot got there
+    while np.abs(position - info["commanded_position"]).max() > 5e-4 and time.monotonic() < deadline:
+        time.sleep(0.01)
+        position, _ = twin.robot_pose_task()
+    np.testing.assert_allclose(position, info["commanded_position"], atol=5e-4)
 
 
 def test_workspace_box_refuses_a_commanded_pose(twin: Twin, fresh: gym.Env) -> None:
