@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Any
 
-__all__ = ["QPAgent"]
+__all__ = ["OpenLoopAgent", "QPAgent"]
 
 
 def __getattr__(name: str) -> Any:
@@ -14,4 +14,8 @@ def __getattr__(name: str) -> Any:
         from agents.qp.agent import QPAgent
 
         return QPAgent
+    if name == "OpenLoopAgent":
+        from agents.baselines.open_loop import OpenLoopAgent
+
+        return OpenLoopAgent
     raise AttributeError(f"module 'agents' has no attribute {name!r}")

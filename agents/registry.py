@@ -13,6 +13,9 @@ from typing import Any
 AGENTS: dict[str, str] = {
     "scripted": "agents.scripted:make_agent",
     "qp": "agents.qp.agent:make_agent",
+    "qp_point_finger": "agents.qp.agent:make_point_finger_agent",
+    "qp_keep_orientation": "agents.qp.agent:make_keep_orientation_agent",
+    "open_loop": "agents.baselines.open_loop:make_agent",
     "sac": "agents.rl.policy_agent:make_sac",
     "td3": "agents.rl.policy_agent:make_td3",
     "ppo": "agents.rl.policy_agent:make_ppo",

@@ -74,6 +74,28 @@ class PadConfig:
 
 
 @dataclass(frozen=True)
+class FingerConfig:
+    """The rigid point finger, the alternative effector (``effector="point_finger"``).
+
+    A hemispherical tip of ``radius`` at the same distance from the tool frame as the
+    cup's lip, with Coulomb friction ``friction`` on the block; no suction, push only.
+    It is rigid against rotation and stiff in translation (``stiffness`` per axis, N/m,
+    the deflection of a fingertip and its sensor): a perfectly rigid position-controlled
+    finger against a rigid block would make the squeeze between finger and pivot edge
+    depend on micrometre position errors.
+    """
+
+    radius: float = 0.005
+    friction: float = 0.5
+    stiffness: float = 5.0e4  # N/m per axis: 1 N per 0.02 mm
+    damping: float = 100.0  # N s/m, about critical with the armature
+    armature: float = 0.05  # kg, as the cup's slides: keeps the stiff spring stable at 1 ms
+    solref: tuple[float, ...] = (0.004, 1.0)  # finger-block contact, as stiff as the block-table one
+    solimp: tuple[float, ...] = (0.95, 0.99, 0.001, 0.5, 2.0)
+    interpolate_every: int = 1  # physics steps between wrist set-points while moving (the cup's: 10)
+
+
+@dataclass(frozen=True)
 class SensorConfig:
     """The wrist force-torque sensor's noise (std per reading) and bias."""
 
@@ -144,6 +166,7 @@ class TaskConfig:
     cup: CupConfig = field(default_factory=CupConfig)
     seal: SealConfig = field(default_factory=SealConfig)
     pad: PadConfig = field(default_factory=PadConfig)
+    finger: FingerConfig = field(default_factory=FingerConfig)
     sensor: SensorConfig = field(default_factory=SensorConfig)
     control: ControlConfig = field(default_factory=ControlConfig)
     reference: ReferenceConfig = field(default_factory=ReferenceConfig)
@@ -201,6 +224,11 @@ class Task:
         control_period: s per env step.
         max_step_translation / max_step_rotation: action scale per step, m and rad.
         max_episode_steps: the episode's length.
+        effector: ``"suction_cup"`` (sealed, compliant, can pull) or ``"point_finger"``
+            (a rigid hemispherical tip, push only, friction ``finger_friction``).
+        finger_radius / finger_friction / finger_stiffness: the point finger's nominal
+            tip radius (m), friction coefficient on the block and translational
+            stiffness (N/m); zero for the suction cup.
     """
 
     name: str
@@ -227,6 +255,10 @@ class Task:
     max_step_translation: float
     max_step_rotation: float
     max_episode_steps: int
+    effector: str = "suction_cup"
+    finger_radius: float = 0.0
+    finger_friction: float = 0.0
+    finger_stiffness: float = 0.0
 
     @property
     def action_scale(self) -> NDArray[np.float64]:
@@ -254,14 +286,27 @@ def _frozen(array: NDArray[np.float64]) -> NDArray[np.float64]:
 #: Tool (and contact) frame at rest in the task frame: z pointing down (180 deg about x).
 TOOL_DOWN_QUAT = np.array([0.0, 1.0, 0.0, 0.0])
 
+#: The effectors the environment can mount on the wrist.
+EFFECTORS = ("suction_cup", "point_finger")
+
 
 def make_task(
     config: TaskConfig,
     finger_offset: float | None = None,
     tilt_direction: str = "cw",
     target_angle_deg: float = 60.0,
+    effector: str = "suction_cup",
+    finger_friction: float | None = None,
 ) -> Task:
     """The nominal :class:`Task` for a preset and the environment's arguments."""
+    if effector not in EFFECTORS:
+        raise ValueError(f"effector must be one of {EFFECTORS}, got {effector!r}")
+    if finger_friction is not None and effector != "point_finger":
+        raise ValueError("finger_friction applies to effector='point_finger' only")
+    finger = effector == "point_finger"
+    mu_finger = config.finger.friction if finger_friction is None else float(finger_friction)
+    if finger and not (np.isfinite(mu_finger) and 0.0 < mu_finger <= 3.0):
+        raise ValueError(f"finger_friction must lie in (0, 3], got {mu_finger}")
     if tilt_direction not in ("cw", "ccw"):
         raise ValueError(f"tilt_direction must be 'cw' or 'ccw', got {tilt_direction!r}")
     if not np.isfinite(target_angle_deg) or not 0.0 < target_angle_deg <= 90.0:
@@ -307,4 +352,8 @@ def make_task(
         max_step_translation=config.control.max_step_translation,
         max_step_rotation=config.control.max_step_rotation,
         max_episode_steps=n_steps + config.reference.hold_steps,
+        effector=effector,
+        finger_radius=config.finger.radius if finger else 0.0,
+        finger_friction=mu_finger if finger else 0.0,
+        finger_stiffness=config.finger.stiffness if finger else 0.0,
     )

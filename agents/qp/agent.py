@@ -7,6 +7,11 @@ tilt from the wrist pose and the F/T wrench (:mod:`agents.qp.estimator`), plans 
 wrist's twist and the contact forces towards the reference
 (:mod:`agents.qp.controller`) and returns the twist as a unit action. A failed control
 QP returns the hold action (zeros), says so in ``info`` and is counted.
+
+With a point finger on the wrist (``task.effector == "point_finger"``, config
+``configs/agents/qp_point_finger.yaml``) the same agent estimates from the finger's
+contact geometry and controls with the finger's unilateral contact instead of the seal
+(:mod:`agents.qp.point_finger`); it needs no cup model then.
 """
 
 from __future__ import annotations
@@ -26,7 +31,9 @@ from agents.qp.cup_model import LocallyLinearCupModel
 from agents.qp.estimator import TiltEstimator
 from agents.qp.kinematics import BlockTiltKinematics, quat_to_matrix
 from agents.qp.local_model import linearise
+from agents.qp.point_finger import PointFingerController, PointFingerEstimator
 from suction_gym.calibration.dataset import CalibrationDataset
+from suction_gym.config import CONFIG_DIR, ConfigError
 from suction_gym.spaces import OBS_SLICES
 from suction_gym.tasks import Task, available_tasks
 
@@ -90,12 +97,26 @@ class QPAgent:
         self.steps = 0
         self._model_key: tuple[Any, ...] | None = None
         self._compiled_key: tuple[Any, ...] | None = None
+        self.effector = "suction_cup"
+        self.finger_estimator: PointFingerEstimator | None = None
+        self.finger_controller: PointFingerController | None = None
 
     # ------------------------------------------------------------------ episode
     def reset(self, env: Any) -> None:
         """Read the nominal task, load the cup model, compile the QPs (once per task)."""
         task: Task = env.unwrapped.task
         self.task = task
+        effector = getattr(task, "effector", "suction_cup")
+        if self.config.effector is not None and self.config.effector != effector:
+            raise ConfigError(f"this QP agent is configured for effector {self.config.effector!r}, the task has "
+                              f"{effector!r}")
+        self.effector = effector
+        self.failures = 0
+        self.steps = 0
+        self.info = {}
+        if effector == "point_finger":
+            self._reset_point_finger(task)
+            return
         preset = task.name if task.name in available_tasks() else "light"
         model_key = (preset, dataclasses.astuple(self.config.calibration), repr(self.config.model))
         if self.model is None or self._model_key != model_key:
@@ -111,13 +132,24 @@ class QPAgent:
             self._compiled_key = compiled_key
         self.estimator.reset(0.0)
         self.controller.reset(quat_to_matrix(task.initial_wrist_quat))
-        self.failures = 0
-        self.steps = 0
-        self.info = {}
+
+    def _reset_point_finger(self, task: Task) -> None:
+        """The point finger's estimator and controller (compiled once per task); no cup model."""
+        key = ("point_finger", id(task), task.name, task.finger_offset, task.tilt_direction, task.target_angle)
+        if self.finger_controller is None or self._compiled_key != key:
+            self.kinematics = BlockTiltKinematics(task)
+            self.finger_estimator = PointFingerEstimator(self.kinematics, task, self.config.point_finger)
+            self.finger_controller = PointFingerController(self.kinematics, task, self.config.controller,
+                                                           self.config.point_finger)
+            self._compiled_key = key
+        self.finger_estimator.reset(0.0, task.finger_offset)
+        self.finger_controller.reset(quat_to_matrix(task.initial_wrist_quat))
 
     # ------------------------------------------------------------------ control
     def act(self, obs: NDArray[np.floating]) -> NDArray[np.float32]:
         """The unit wrist twist for this step (zeros when the control QP fails)."""
+        if self.effector == "point_finger":
+            return self._act_point_finger(obs)
         assert self.task is not None and self.estimator is not None and self.controller is not None, \
             "call reset(env) before act()"
         start = time.perf_counter()
@@ -178,6 +210,60 @@ class QPAgent:
         return action
 
 
+    def _act_point_finger(self, obs: NDArray[np.floating]) -> NDArray[np.float32]:
+        """:meth:`act` with the point finger (:mod:`agents.qp.point_finger`)."""
+        assert self.task is not None and self.finger_controller is not None, "call reset(env) before act()"
+        start = time.perf_counter()
+        obs = np.asarray(obs, dtype=np.float64)
+        cfg = self.config
+        wrist_position = obs[OBS_SLICES["wrist_pos"]]
+        wrist_rotation = quat_to_matrix(obs[OBS_SLICES["wrist_quat"]])
+        reference = float(obs[OBS_SLICES["reference"]][0])
+        estimate = self.finger_estimator.update(wrist_position, wrist_rotation, obs[OBS_SLICES["wrench"]])
+        t_estimate = time.perf_counter()
+        plan = self.finger_controller.plan(estimate.state, estimate.force, reference, cfg.backend, cfg.fallback)
+        if plan.velocity is None:
+            action = np.zeros(6, dtype=np.float32)  # the safe hold
+            self.failures += 1
+        else:
+            action = np.clip(plan.velocity[6:12] / np.asarray(self.task.action_scale), -1.0, 1.0).astype(np.float32)
+        end = time.perf_counter()
+        self.steps += 1
+        self.info = {
+            "estimated_angle": estimate.angle,
+            "estimated_object_rotation": estimate.state.object_rotation,
+            "estimated_object_position": estimate.state.object_position,
+            "estimated_contact_offset": estimate.contact_offset,
+            "in_contact": estimate.in_contact,
+            "contact_wrench": estimate.force,
+            "planned_forces": plan.forces,
+            "planned_finger_force": None if plan.forces is None else plan.forces[6:9],
+            "planned_velocity": plan.velocity,
+            "goal": plan.goal,
+            "normal_threshold": plan.normal_force,
+            "estimator_status": "geometric",
+            "controller_status": plan.result.status,
+            "controller_backend": plan.result.backend,
+            "hold": plan.velocity is None,
+            "failures": self.failures,
+            "estimate_time": t_estimate - start,
+            "control_time": end - t_estimate,
+            "controller_solve_time": plan.result.solve_time,
+            "act_time": end - start,
+        }
+        return action
+
+
 def make_agent(model: str | None = None) -> QPAgent:
     """Factory for ``agents.registry``: ``model`` is an optional agent config YAML (``configs/agents/qp.yaml``)."""
     return QPAgent(model)
+
+
+def make_point_finger_agent(model: str | None = None) -> QPAgent:
+    """Registry factory ``qp_point_finger``: ``configs/agents/qp_point_finger.yaml`` unless ``model`` names another."""
+    return QPAgent(model or CONFIG_DIR / "agents" / "qp_point_finger.yaml")
+
+
+def make_keep_orientation_agent(model: str | None = None) -> QPAgent:
+    """Registry factory ``qp_keep_orientation``: a strong C_rot towards the start (large cup bends)."""
+    return QPAgent(model or CONFIG_DIR / "agents" / "qp_keep_orientation.yaml")

@@ -96,6 +96,11 @@ class ControllerConfig:
             (force, torque).
         velocity_weight: Q_vc of eq. 17 on the wrist's linear and angular velocity.
         force_weight: Q_lambda of eq. 17 on the edge forces and on the cup wrench (force, torque).
+        max_push_force: an upper bound on the cup's push ``F_z`` (N; None: none). With a strong
+            C_rot it makes the wrist turn when the bend needs more push than this.
+        planar_wrist: keep the wrist in the tilt's plane (no y motion, no rotation about x
+            or z): the tilt is planar, and at large bends the cup model's sparse
+            out-of-plane data would otherwise steer the wrist sideways.
         fixed_torsion: keep the cup's twist about the contact normal (the paper's cup is
             5-D compliant; the rig's data hardly span that axis).
         linearise_at: the cup model's linearisation for eq. 6 and 14: ``"shared"``
@@ -118,8 +123,44 @@ class ControllerConfig:
     force_change_weight: tuple[float, ...] = (1e-4, 1e-3, 1.0)
     velocity_weight: tuple[float, ...] = (10.0, 0.05)
     force_weight: tuple[float, ...] = (1e-6, 1e-6, 1e-4)
+    max_push_force: float | None = None
+    planar_wrist: bool = False
     fixed_torsion: bool = True
     linearise_at: str = "shared"
+
+
+@dataclass(frozen=True)
+class PointFingerConfig:
+    """The controller's point-finger contact (``effector: point_finger``, Sec. 7.4's comparison).
+
+    In place of the seal's bounds the finger's contact is unilateral: a normal force of
+    at least ``min_normal_force`` (eq. 10, >= 0: push only) within an octagonal friction
+    cone (eq. 9). The finger is rigid: its contact point moves with the wrist, up to the
+    tip's stiff deflection, which eq. 14 models as ``K = stiffness * I``.
+
+    Attributes:
+        friction: the finger cone's coefficient; None: ``friction_scale`` times the task's.
+        friction_scale: share of the task's finger friction the cone uses (a margin).
+        min_normal_force: eq. 10 at the finger, N.
+        stiffness: eq. 14's tip stiffness, N/m; None: the task's.
+        contact_force: N; below this measured normal force the finger is taken to be off
+            the block and the estimate holds its last value.
+        preload_tolerance: while the measured finger force differs from the last planned one
+            by more than this share of it, the tilt goal is 0 (the finger presses first):
+            the quasi-static plan assumes the block already rides on its edge, which a
+            flat block resting on its face, or one the finger has not yet loaded, does
+            not. Until the estimate passes ``preload_angle_deg``; then ``reload_tolerance``.
+        preload_angle_deg / reload_tolerance: see ``preload_tolerance``.
+    """
+
+    friction: float | None = None
+    friction_scale: float = 0.9
+    min_normal_force: float = 0.0
+    stiffness: float | None = None
+    contact_force: float = 0.2
+    preload_tolerance: float = 0.05
+    preload_angle_deg: float = 0.5
+    reload_tolerance: float = 0.5
 
 
 @dataclass(frozen=True)
@@ -131,6 +172,10 @@ class QPAgentConfig:
             solver through ``prob.solve``: ``"clarabel"``, ``"cvxopt"``, ``"osqp"``.
         fallback: backend tried when the first fails (None: none).
         crosscheck: also solve every control QP with the fallback and record the gap.
+        effector: the effector the agent is set up for, ``"suction_cup"`` or
+            ``"point_finger"``; None: whatever the task says. A task with another
+            effector is refused at ``reset``.
+        point_finger: the point-finger contact's settings.
     """
 
     backend: str = "daqp"
@@ -140,8 +185,17 @@ class QPAgentConfig:
     model: ModelConfig = field(default_factory=ModelConfig)
     estimator: EstimatorConfig = field(default_factory=EstimatorConfig)
     controller: ControllerConfig = field(default_factory=ControllerConfig)
+    effector: str | None = None
+    point_finger: PointFingerConfig = field(default_factory=PointFingerConfig)
 
     def __post_init__(self) -> None:
+        if self.effector is not None and self.effector not in ("suction_cup", "point_finger"):
+            raise ConfigError(f"qp agent effector must be 'suction_cup', 'point_finger' or null, got {self.effector!r}")
+        f = self.point_finger
+        if f.min_normal_force < 0.0:
+            raise ConfigError(f"point_finger.min_normal_force must be >= 0 (push only), got {f.min_normal_force}")
+        if not 0.0 < f.friction_scale <= 1.0:
+            raise ConfigError(f"point_finger.friction_scale must lie in (0, 1], got {f.friction_scale}")
         if self.estimator.linearise_at not in ("measured", "predicted"):
             raise ConfigError(f"estimator.linearise_at must be 'measured' or 'predicted', "
                               f"got {self.estimator.linearise_at!r}")

@@ -116,6 +116,10 @@ class TiltController:
             self.p_To @ lam + gravity == 0,  # eq. 13: force balance on the block
             lam[6:12] == self.p_KJ @ v + self.p_W,  # eq. 14: lambda_c = K J_X v + T_c W^(t)
         ]
+        if config.max_push_force is not None:
+            constraints.append(lam[8] <= config.max_push_force)  # a crush limit on the cup's push
+        if config.planar_wrist:
+            constraints.append(v[[7, 9, 11]] == 0)  # the wrist stays in the tilt's plane
         if config.fixed_torsion:
             # the cup is 5-D compliant (Sec. 7.1): its twist about the contact normal does not change
             constraints.append(self.p_torsion @ v == 0)

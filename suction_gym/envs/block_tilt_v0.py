@@ -47,6 +47,15 @@ class BlockTiltEnv(MujocoEnv):
     ring-of-contacts limits (vacuum about 12 N). Presets: ``light`` (the paper's 76.8 mm
     wooden cube, 0.108 kg) and ``heavy`` (54.5 x 62 x 50 mm metal block, 0.978 kg).
 
+    ``effector="point_finger"`` mounts a rigid point finger instead of the cup (the
+    paper's comparison, Sec. 7.4): a hemispherical tip (radius 5 mm) at the lip's place
+    with Coulomb friction ``finger_friction`` (default 0.5) on the block, stiff in
+    translation (5e4 N/m per axis, the deflection of a fingertip and its sensor), rigid
+    in rotation, no suction: it pushes and rubs but cannot pull. The F/T sensor is the
+    same. ``info["seal_wrench"]`` is then the finger's wrench on the block at its tip
+    (tool axes), ``info["sealed"]`` is False and ``info["seal_margin"]`` is ``-inf``.
+    Analysis and results: ``docs/point_finger.md``.
+
     The task frame has its origin on the nominal table top below the block's centre,
     z up and x towards the pivot edge, so the tilt is a rotation about +y for either
     ``tilt_direction``. ``env.unwrapped.task`` is the nominal task (a frozen
@@ -116,14 +125,19 @@ class BlockTiltEnv(MujocoEnv):
     | `perturbation`     | None      | fixed true values, see `suction_gym.Perturbation`       |
     | `randomize`        | None      | `{key: [low, high]}` drawn per episode                  |
     | `max_episode_steps`| reference | steps before truncation                                 |
+    | `effector`         | "suction_cup" | "suction_cup" or "point_finger" (rigid, push only)  |
+    | `finger_friction`  | preset's (0.5) | the point finger's friction on the block (point finger only) |
     | `render_mode`      | None      | "rgb_array" (headless: MUJOCO_GL=egl) or "human"        |
     | `width`, `height`  | 640, 480  | render size                                             |
 
     Unknown arguments and unknown keys of `perturbation` / `randomize` raise an error
-    naming them. `reset(options={"perturbation": {...}})` sets one episode's values.
+    naming them. With the point finger, `pad_thickness` is refused (no pad model) and
+    `cup_stiffness_scale` scales the finger's tip stiffness.
+    `reset(options={"perturbation": {...}})` sets one episode's values.
 
     ## Version History
-    * v0: initial version.
+    * v0: initial version; the `effector` argument (point finger) added within v0, the
+      suction-cup default unchanged.
     """
 
     metadata = {"render_modes": ["human", "rgb_array", "depth_array"], "render_fps": 20}
@@ -142,9 +156,13 @@ class BlockTiltEnv(MujocoEnv):
         height: int = 480,
         camera_name: str | None = "front",
         cup_law: CupLaw | None = None,
+        effector: str = "suction_cup",
+        finger_friction: float | None = None,
     ) -> None:
         self.config = load_task_config(task)
-        self.task: Task = make_task(self.config, finger_offset, tilt_direction, target_angle_deg)
+        self.task: Task = make_task(self.config, finger_offset, tilt_direction, target_angle_deg, effector,
+                                    finger_friction)
+        self._finger = self.task.effector == "point_finger"
         self._base_perturbation = make_perturbation(perturbation)
         self._ranges = validate_ranges(randomize)
         self.max_episode_steps = int(max_episode_steps or self.task.max_episode_steps)
@@ -176,11 +194,12 @@ class BlockTiltEnv(MujocoEnv):
             "block_friction": self.model.geom_friction[self.ids.block_geom].copy(),
             "table_friction": self.model.geom_friction[self.ids.table_geom].copy(),
             "pad_pos": self.model.body_pos[self.ids.pad_body].copy(),
-            "seal_eq_data": self.model.eq_data[self.ids.seal_eq].copy(),
+            "seal_eq_data": self.model.eq_data[self.ids.seal_eq].copy() if not self._finger else None,
             "pad_geom_size": self.model.geom_size[self.ids.pad_geom].copy(),
             "pad_geom_pos": self.model.geom_pos[self.ids.pad_geom].copy(),
             "tendon_stiffness": self.model.tendon_stiffness[list(self.ids.cup_tendons)].copy(),
             "tendon_stiffnesspoly": self.model.tendon_stiffnesspoly[list(self.ids.cup_tendons)].copy(),
+            "finger_stiffness": self.model.jnt_stiffness[self._finger_joints()].copy() if self._finger else None,
         }
         self._world_from_task = np.asarray(self.task.world_from_task)
         self._true_seal = ring_seal_limits(self.config.seal.vacuum_force, self.config.cup.lip_radius,
@@ -194,6 +213,8 @@ class BlockTiltEnv(MujocoEnv):
         n_move = max(1, int(round(control.motion_fraction * frame_skip)))
         self._check_every = max(1, control.seal_check_every)
         interpolate_every = max(1, control.interpolate_every)
+        if self._finger:
+            interpolate_every = max(1, self.config.finger.interpolate_every)
         # (fraction of the step's motion done, physics steps to run at that wrist pose)
         self._motion_chunks: list[tuple[float, int]] = []
         for start in range(0, n_move, interpolate_every):
@@ -216,6 +237,7 @@ class BlockTiltEnv(MujocoEnv):
         mocap = self.ids.wrist_mocap
         self._mocap_pos = self.data.mocap_pos[mocap]
         self._mocap_quat = self.data.mocap_quat[mocap]
+        self._finger_offset = self.model.body_pos[self.ids.lip_body].copy() if self._finger else None
         self._frame_quat = np.zeros(4)
         mujoco.mju_mat2Quat(self._frame_quat, np.ascontiguousarray(self._world_from_task).ravel())
         self._frame_quat_inverse = self._frame_quat * np.array([1.0, -1.0, -1.0, -1.0])
@@ -238,9 +260,17 @@ class BlockTiltEnv(MujocoEnv):
         data = mujoco.MjData(model)
         return model, data
 
+    def _finger_joints(self) -> list[int]:
+        """Joint ids of the point finger's three slides."""
+        first = int(np.flatnonzero(self.model.jnt_qposadr == self.ids.cup_qpos)[0])
+        return [first, first + 1, first + 2]
+
     def _apply_perturbation(self, p: Perturbation) -> None:
         """Write one episode's true values into the model (from the nominal ones)."""
         m, ids, nominal = self.model, self.ids, self._nominal
+        if self._finger:
+            self._apply_finger_perturbation(p)
+            return
         m.geom_pos[ids.table_geom] = nominal["table_pos"] + np.array([0.0, 0.0, p.table_z_offset])
         m.body_mass[ids.block_body] = nominal["block_mass"] * p.mass_scale
         m.body_inertia[ids.block_body] = nominal["block_inertia"] * p.mass_scale
@@ -269,6 +299,23 @@ class BlockTiltEnv(MujocoEnv):
         mujoco.mj_setConst(m, self.data)
         m.eq_data[ids.seal_eq] = nominal["seal_eq_data"]
 
+    def _apply_finger_perturbation(self, p: Perturbation) -> None:
+        """The point finger's episode: table, mass, friction, tip stiffness; no pad, no seal."""
+        if p.pad_thickness != 0.0:
+            raise ConfigError("perturbation pad_thickness: the point finger has no pad model (effector='point_finger')")
+        m, ids, nominal = self.model, self.ids, self._nominal
+        m.geom_pos[ids.table_geom] = nominal["table_pos"] + np.array([0.0, 0.0, p.table_z_offset])
+        m.body_mass[ids.block_body] = nominal["block_mass"] * p.mass_scale
+        m.body_inertia[ids.block_body] = nominal["block_inertia"] * p.mass_scale
+        for geom, key in ((ids.block_geom, "block_friction"), (ids.table_geom, "table_friction")):
+            friction = nominal[key].copy()
+            if p.friction is not None:
+                friction[0] = p.friction
+            m.geom_friction[geom] = friction
+        m.jnt_stiffness[self._finger_joints()] = nominal["finger_stiffness"] * p.cup_stiffness_scale
+        self._sensor.set_perturbation(p)
+        mujoco.mj_setConst(m, self.data)
+
     # ------------------------------------------------------------------ gymnasium API
     def reset_model(self) -> NDArray[np.float64]:
         """Draw the episode's perturbation, place the scene and let it settle."""
@@ -282,13 +329,15 @@ class BlockTiltEnv(MujocoEnv):
         d, ids = self.data, self.ids
         qpos = self.init_qpos.copy()
         qpos[ids.block_qpos + 2] += p.table_z_offset
-        qpos[ids.cup_qpos + 2] = -p.table_z_offset  # the robot believes the nominal table
+        # the robot believes the nominal table: a higher one compresses the cup (or the finger's tip)
+        qpos[ids.cup_qpos + 2] = -p.table_z_offset if not self._finger else -max(p.table_z_offset, 0.0)
         self.set_state(qpos, np.zeros(self.model.nv))
         d.mocap_pos[ids.wrist_mocap] = self._world_from_task @ self.task.initial_wrist_position + np.array(
             [0.0, 0.0, p.pad_thickness]
         )
         d.mocap_quat[ids.wrist_mocap] = self._task_to_world_quat(self.task.initial_wrist_quat)
-        d.eq_active[ids.seal_eq] = True
+        if not self._finger:
+            d.eq_active[ids.seal_eq] = True
         self._step_count = 0
         self._failure = None
         settle = int(round(self.config.control.settle_time / self.model.opt.timestep))
@@ -343,6 +392,13 @@ class BlockTiltEnv(MujocoEnv):
         keeps the tilt quasi-static as the paper assumes. The wrist's set-point is
         updated every ``interpolate_every`` physics steps (10 ms): smooth for the cup,
         and cheap enough that the environment adds little over raw physics.
+
+        The point finger's tip is held where it was at each set-point jump, its slides
+        taking up the jump, so that its springs then drag it along with a velocity:
+        MuJoCo's friction acts on velocities, and a tip teleported with the mocap wrist
+        would slide over the block unresisted. Its set-point moves every physics step
+        (``FingerConfig.interpolate_every``): a 10 ms jump of the stiff tip's spring would
+        ask more of the friction than the motion itself.
         """
         model, d = self.model, self.data
         mocap_pos, mocap_quat = self._mocap_pos, self._mocap_quat
@@ -353,15 +409,33 @@ class BlockTiltEnv(MujocoEnv):
         quat_step = self._quat_buffer
         check_every, check_seal = self._check_every, self._check_seal
         done = 0
+        finger = self._finger
         for (fraction, chunk), position in zip(self._motion_chunks, positions, strict=True):
+            tip = self._finger_tip_world() if finger else None
             mocap_pos[:] = position
             mujoco.mju_axisAngle2Quat(quat_step, axis, fraction * angle)
             mujoco.mju_mulQuat(mocap_quat, quat_step, start_quat)
+            if finger:
+                self._hold_finger_tip(tip)
             mujoco.mj_step(model, d, nstep=chunk)
             done += chunk
             if done % check_every == 0:
                 check_seal()
         self._run_physics(self.frame_skip - done, done)
+
+    def _finger_tip_world(self) -> NDArray[np.float64]:
+        """The point finger's body origin (its tip) in the world, from the wrist pose and its slides."""
+        rotation = np.zeros(9)
+        mujoco.mju_quat2Mat(rotation, self._mocap_quat)
+        q = self.data.qpos[self.ids.cup_qpos:self.ids.cup_qpos + 3]
+        return self._mocap_pos + rotation.reshape(3, 3) @ (self._finger_offset + q)
+
+    def _hold_finger_tip(self, tip: NDArray[np.float64]) -> None:
+        """Set the finger's slides so that its tip stays at ``tip`` (world) for the new wrist pose."""
+        rotation = np.zeros(9)
+        mujoco.mju_quat2Mat(rotation, self._mocap_quat)
+        adr = self.ids.cup_qpos
+        self.data.qpos[adr:adr + 3] = rotation.reshape(3, 3).T @ (tip - self._mocap_pos) - self._finger_offset
 
     def _run_physics(self, n_steps: int, done: int | None) -> None:
         """Step with the wrist still, checking the seal every few steps."""
@@ -378,7 +452,8 @@ class BlockTiltEnv(MujocoEnv):
 
         The lip sensor reads the wrench the cup's joints exert on the lip; the lip (nearly
         massless) passes it on through the seal, together with its own weight. The
-        weight's 0.15 N mm moment about the lip centre is left out.
+        weight's 0.15 N mm moment about the lip centre is left out. For the point finger
+        the same at its tip (tool axes): what its slides pass on through the contact.
         """
         wrench = self._lip_sensor.copy()
         wrench[:3] += self._lip_weight * self._lip_world_z
@@ -387,7 +462,7 @@ class BlockTiltEnv(MujocoEnv):
     def _check_seal(self) -> None:
         """Break the seal for good once the lip wrench leaves the true limits ``A W <= b``."""
         eq_active, seal = self._eq_active, self.ids.seal_eq
-        if not eq_active[seal]:
+        if seal < 0 or not eq_active[seal]:
             return
         # A W <= b with W = sensor + lip weight, folded: A_s s + A_z z <= b
         if (self._seal_A @ self._lip_sensor + self._seal_A_weight @ self._lip_world_z > self._seal_b).any():
@@ -482,7 +557,7 @@ class BlockTiltEnv(MujocoEnv):
         slip = max(math.hypot(edge[k][0] - start[k][0], edge[k][1] - start[k][1]) for k in (0, 1))
         lift = min(edge[0][2], edge[1][2]) - self.perturbation.table_z_offset
         seal_wrench = self._seal_wrench()
-        sealed = bool(d.eq_active[self.ids.seal_eq])
+        sealed = not self._finger and bool(d.eq_active[self.ids.seal_eq])
         seal_margin = float((self._seal_b - self._seal_A @ seal_wrench).min() / self._seal_b[0]) \
             if sealed else -math.inf
         if self._failure is None:

@@ -14,6 +14,16 @@ Bodies (world coordinates; the task frame is the world turned about z for "ccw")
   step), and welded to the pad by the seal (a soft weld the environment deactivates
   when the seal's limits are exceeded).
 
+With ``task.effector == "point_finger"`` the cup is replaced by a rigid point finger:
+
+* ``finger``: a body where the cup's lip would be, on 3 stiff slide joints (the tip's
+  deflection, ``FingerConfig.stiffness`` per axis, no rotation), carrying a
+  hemispherical tip (a sphere geom touching the lip plane) that collides with the
+  block only, through an explicit contact pair with the finger's friction. No seal, no
+  cup law: it can push and rub but not pull. The F/T sensor sits where it sits for the
+  cup, and the finger carries the lip's mass at the lip's place, so the sensor's
+  weight compensation is the same.
+
 In the calibration rig (``rig=True``) the pad is fixed to the table at a calibrated
 point and there is no block.
 """
@@ -29,7 +39,9 @@ from suction_gym.sim.cup_law import CupLaw
 from suction_gym.tasks import Task, TaskConfig
 
 CUP_JOINTS = ("cup_sx", "cup_sy", "cup_sz", "cup_ax", "cup_ay", "cup_az")
+FINGER_JOINTS = ("finger_sx", "finger_sy", "finger_sz")
 SENSORS = ("ft_force", "ft_torque", "lip_force", "lip_torque")
+FINGER_SENSORS = ("ft_force", "ft_torque", "tip_force", "tip_torque")
 
 
 @dataclass(frozen=True)
@@ -52,6 +64,8 @@ class SceneIds:
     ft_sensor_adr: int
     lip_sensor_adr: int
     cup_tendons: tuple[int, ...]
+    effector: str = "suction_cup"
+    finger_pair: int = -1
 
     @classmethod
     def from_model(cls, model: mujoco.MjModel, rig: bool = False) -> SceneIds:
@@ -68,7 +82,9 @@ class SceneIds:
             return int(model.sensor_adr[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SENSOR, name)])
 
         block_qpos, block_qvel = (-1, -1) if rig else joint_adr("block_free")
-        cup_qpos, cup_qvel = joint_adr(CUP_JOINTS[0])
+        finger = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "finger") >= 0
+        # the point finger's slides take the cup joints' place (its first three)
+        cup_qpos, cup_qvel = joint_adr(FINGER_JOINTS[0] if finger else CUP_JOINTS[0])
         tendons = tuple(
             i for i in range(model.ntendon)
             if mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_TENDON, i).startswith("cup")
@@ -80,7 +96,7 @@ class SceneIds:
             pad_body=body("pad"),
             pad_geom=mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "pad_geom"),
             wrist_mocap=int(model.body_mocapid[body("wrist")]),
-            lip_body=body("cup_lip"),
+            lip_body=body("finger" if finger else "cup_lip"),
             mount_body=body("cup_mount"),
             seal_eq=mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_EQUALITY, "seal"),
             block_qpos=block_qpos,
@@ -88,8 +104,10 @@ class SceneIds:
             cup_qpos=cup_qpos,
             cup_qvel=cup_qvel,
             ft_sensor_adr=sensor_adr("ft_force"),
-            lip_sensor_adr=sensor_adr("lip_force"),
+            lip_sensor_adr=sensor_adr("tip_force" if finger else "lip_force"),
             cup_tendons=tendons,
+            effector="point_finger" if finger else "suction_cup",
+            finger_pair=mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_PAIR, "finger_block") if finger else -1,
         )
 
 
@@ -169,6 +187,9 @@ def build_spec(
                    pos=[0, 0, cup.adaptor_length / 2], mass=cup.mount_mass, rgba=[0.3, 0.3, 0.35, 1.0],
                    contype=0, conaffinity=0)
     mount.add_site(name="ft_site", size=[0.003] * 3)
+    if task.effector == "point_finger" and not rig:
+        _add_point_finger(spec, config, task, mount)
+        return spec
     lip = mount.add_body(name="cup_lip", pos=[0.0, 0.0, cup.adaptor_length + cup.neutral_length])
     for name, kind, axis in (
         ("cup_sx", mujoco.mjtJoint.mjJNT_SLIDE, [1, 0, 0]),
@@ -206,3 +227,30 @@ def build_spec(
     spec.add_sensor(name="lip_torque", type=mujoco.mjtSensor.mjSENS_TORQUE, objtype=mujoco.mjtObj.mjOBJ_SITE,
                     objname="lip_site")
     return spec
+
+
+def _add_point_finger(spec: mujoco.MjSpec, config: TaskConfig, task: Task, mount: mujoco.MjsBody) -> None:
+    """The rigid point finger in the cup's place (see the module docstring), and its sensors."""
+    cup, finger = config.cup, config.finger
+    # the tip's frame where the lip's would be: the tip touches the lip plane at its origin
+    tip = mount.add_body(name="finger", pos=[0.0, 0.0, cup.adaptor_length + cup.neutral_length])
+    for name, axis in zip(FINGER_JOINTS, ([1, 0, 0], [0, 1, 0], [0, 0, 1]), strict=True):
+        tip.add_joint(name=name, type=mujoco.mjtJoint.mjJNT_SLIDE, axis=axis, stiffness=[finger.stiffness, 0.0, 0.0],
+                      damping=finger.damping, armature=finger.armature)
+    tip.add_geom(name="finger_tip", type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[finger.radius, 0, 0],
+                 pos=[0.0, 0.0, -finger.radius], mass=0.0, rgba=[0.75, 0.2, 0.2, 1.0], contype=0, conaffinity=0)
+    # the lip's mass at the lip's place: the F/T sensor's weight compensation holds unchanged
+    tip.add_geom(name="finger_mass", type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[0.0015, 0, 0],
+                 pos=[0.0, 0.0, -0.0015], mass=cup.lip_mass, rgba=[0.75, 0.2, 0.2, 1.0], contype=0, conaffinity=0)
+    tip.add_site(name="tip_site", size=[0.002] * 3)
+    mu = task.finger_friction
+    spec.add_pair(name="finger_block", geomname1="finger_tip", geomname2="block_geom", condim=3,
+                  friction=[mu, mu, 0.005, 0.0001, 0.0001], solref=list(finger.solref), solimp=list(finger.solimp))
+    spec.add_sensor(name="ft_force", type=mujoco.mjtSensor.mjSENS_FORCE, objtype=mujoco.mjtObj.mjOBJ_SITE,
+                    objname="ft_site")
+    spec.add_sensor(name="ft_torque", type=mujoco.mjtSensor.mjSENS_TORQUE, objtype=mujoco.mjtObj.mjOBJ_SITE,
+                    objname="ft_site")
+    spec.add_sensor(name="tip_force", type=mujoco.mjtSensor.mjSENS_FORCE, objtype=mujoco.mjtObj.mjOBJ_SITE,
+                    objname="tip_site")
+    spec.add_sensor(name="tip_torque", type=mujoco.mjtSensor.mjSENS_TORQUE, objtype=mujoco.mjtObj.mjOBJ_SITE,
+                    objname="tip_site")
