@@ -1,0 +1,144 @@
+"""Residual reinforcement learning (Silver et al. 2018, Residual Policy Learning).
+
+:class:`ResidualWrapper` turns the block-tilt environment into the residual agent's
+environment: its action is a correction ``a_res`` to a base agent's action ``a_base``
+(the paper's QP agent by default), executed as ``clip(a_base + alpha * a_res, -1, 1)``.
+The observation is the environment's with ``a_base`` appended, so the residual policy
+sees what the base agent is about to do; ``info`` reports the base, residual and
+executed actions. The base agent is reset with the environment on every reset and
+acts on the raw observation: it knows only what it knows without the wrapper.
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import Any, Protocol
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+from numpy.typing import NDArray
+
+#: Base agents by name: ``"module:class"``, imported lazily.
+BASE_AGENTS: dict[str, str] = {
+    "qp": "agents.qp.agent:QPAgent",
+    "scripted": "agents.scripted:ScriptedTiltAgent",
+}
+DEFAULT_BASE = "qp"
+
+
+class BaseAgent(Protocol):
+    """What the wrapper needs of a base agent: the project's agent interface."""
+
+    def reset(self, env: Any) -> None: ...
+
+    def act(self, obs: NDArray[np.float64]) -> NDArray[np.floating]: ...
+
+
+def make_base_agent(name: str = DEFAULT_BASE, **kwargs: Any) -> BaseAgent:
+    """The base agent ``name`` ("qp" or "scripted"), imported only when asked for.
+
+    Raises:
+        ValueError: for an unknown name, or when the agent's module is not importable
+            (the QP agent is missing from this checkout): the message says to pass
+            ``base="scripted"`` instead.
+    """
+    if name not in BASE_AGENTS:
+        raise ValueError(f"unknown base agent {name!r}; known base agents: {sorted(BASE_AGENTS)}")
+    module_name, class_name = BASE_AGENTS[name].split(":")
+    try:
+        module = importlib.import_module(module_name)
+        cls = getattr(module, class_name)
+    except (ImportError, AttributeError) as error:
+        raise ValueError(
+            f"base agent {name!r} ({BASE_AGENTS[name]}) is not available: {error}. "
+            f"Use another base, e.g. base: scripted in the residual config or --base scripted."
+        ) from error
+    return cls(**kwargs)
+
+
+def residual_observation(obs: NDArray[np.floating], base_action: NDArray[np.floating]) -> NDArray[np.float64]:
+    """The residual policy's input: the observation with the base action appended."""
+    return np.concatenate([np.asarray(obs, dtype=np.float64), np.asarray(base_action, dtype=np.float64)])
+
+
+def combine(base_action: NDArray[np.floating], residual: NDArray[np.floating], alpha: float) -> NDArray[np.float32]:
+    """The executed action ``clip(a_base + alpha * a_res, -1, 1)``."""
+    action = np.asarray(base_action, dtype=np.float64) + alpha * np.asarray(residual, dtype=np.float64)
+    return np.clip(action, -1.0, 1.0).astype(np.float32)
+
+
+class ResidualWrapper(gym.Wrapper):
+    """Act as a residual on top of a base agent.
+
+    Args:
+        env: the block-tilt environment (action ``Box(-1, 1, (6,))``).
+        base: the base agent, or its name in :data:`BASE_AGENTS`.
+        alpha: scale of the residual in units of the action range; 0.1-0.3 keeps the
+            residual a correction while leaving room to fix a wrong model.
+
+    Observation: ``Box((n + 6,))``, the environment's observation then ``a_base``.
+    Action: ``Box(-1, 1, (6,), float32)``, the residual ``a_res``.
+    ``info`` gains ``base_action``, ``residual_action`` and ``action`` (executed) on
+    each step, and ``base_action`` (for the first step) on reset.
+
+    With :meth:`set_base_only` the residual is ignored (the base agent acts alone):
+    the burn-in uses it to collect base-policy transitions.
+    """
+
+    def __init__(self, env: gym.Env, base: BaseAgent | str = DEFAULT_BASE, alpha: float = 0.2) -> None:
+        super().__init__(env)
+        if not 0.0 < alpha <= 1.0:
+            raise ValueError(f"alpha must be in (0, 1], got {alpha}")
+        space = env.action_space
+        if not (isinstance(space, spaces.Box) and np.all(space.low == -1.0) and np.all(space.high == 1.0)):
+            raise ValueError(f"the residual wrapper needs a Box(-1, 1) action space, got {space}")
+        obs_space = env.observation_space
+        assert isinstance(obs_space, spaces.Box) and len(obs_space.shape) == 1, \
+            f"the residual wrapper needs a flat Box observation space, got {obs_space}"
+        self.base = make_base_agent(base) if isinstance(base, str) else base
+        self.alpha = float(alpha)
+        self.base_only = False
+        n = space.shape[0]
+        self.observation_space = spaces.Box(
+            low=np.concatenate([obs_space.low, -np.ones(n)]).astype(np.float64),
+            high=np.concatenate([obs_space.high, np.ones(n)]).astype(np.float64),
+            dtype=np.float64,
+        )
+        self.action_space = spaces.Box(-1.0, 1.0, shape=space.shape, dtype=np.float32)
+        self._base_action = np.zeros(n, dtype=np.float32)
+
+    def set_base_only(self, base_only: bool) -> None:
+        """Ignore the residual (True) or add it (False); see the class docstring."""
+        self.base_only = bool(base_only)
+
+    def _query_base(self, obs: NDArray[np.float64]) -> NDArray[np.float64]:
+        action = np.asarray(self.base.act(obs), dtype=np.float32)
+        if action.shape != self.action_space.shape:
+            raise ValueError(f"base agent returned an action of shape {action.shape}, "
+                             f"expected {self.action_space.shape}")
+        self._base_action = np.clip(action, -1.0, 1.0)
+        return residual_observation(obs, self._base_action)
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        obs, info = self.env.reset(seed=seed, options=options)
+        self.base.reset(self.env)
+        augmented = self._query_base(obs)
+        info["base_action"] = self._base_action.copy()
+        return augmented, info
+
+    def step(self, action: NDArray[np.floating]):
+        residual = np.asarray(action, dtype=np.float32)
+        if residual.shape != self.action_space.shape:
+            raise ValueError(f"residual action must have shape {self.action_space.shape}, got {residual.shape}")
+        if not np.all(np.isfinite(residual)):
+            raise ValueError(f"residual action must be finite, got {residual.tolist()}")
+        base_action = self._base_action.copy()
+        executed = base_action.copy() if self.base_only else combine(base_action, residual, self.alpha)
+        obs, reward, terminated, truncated, info = self.env.step(executed)
+        info["base_action"] = base_action
+        info["residual_action"] = np.zeros_like(residual) if self.base_only else residual
+        info["action"] = executed
+        # also after the last step: the terminal observation is bootstrapped on truncation
+        augmented = self._query_base(obs)
+        return augmented, reward, terminated, truncated, info
