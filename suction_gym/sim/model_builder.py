@@ -218,15 +218,17 @@ def build_spec(
                       data=np.array([0.0] * 10 + [1.0, 0.0]),
                       solimp=list(config.seal.solimp))
 
-    spec.add_sensor(name="ft_force", type=mujoco.mjtSensor.mjSENS_FORCE, objtype=mujoco.mjtObj.mjOBJ_SITE,
-                    objname="ft_site")
-    spec.add_sensor(name="ft_torque", type=mujoco.mjtSensor.mjSENS_TORQUE, objtype=mujoco.mjtObj.mjOBJ_SITE,
-                    objname="ft_site")
-    spec.add_sensor(name="lip_force", type=mujoco.mjtSensor.mjSENS_FORCE, objtype=mujoco.mjtObj.mjOBJ_SITE,
-                    objname="lip_site")
-    spec.add_sensor(name="lip_torque", type=mujoco.mjtSensor.mjSENS_TORQUE, objtype=mujoco.mjtObj.mjOBJ_SITE,
-                    objname="lip_site")
+    _add_wrench_sensors(spec, "ft", "ft_site")
+    _add_wrench_sensors(spec, "lip", "lip_site")
     return spec
+
+
+def _add_wrench_sensors(spec: mujoco.MjSpec, prefix: str, site: str) -> None:
+    """A force and a torque sensor (``{prefix}_force``, ``{prefix}_torque``) at a site."""
+    spec.add_sensor(name=f"{prefix}_force", type=mujoco.mjtSensor.mjSENS_FORCE, objtype=mujoco.mjtObj.mjOBJ_SITE,
+                    objname=site)
+    spec.add_sensor(name=f"{prefix}_torque", type=mujoco.mjtSensor.mjSENS_TORQUE, objtype=mujoco.mjtObj.mjOBJ_SITE,
+                    objname=site)
 
 
 def _add_point_finger(spec: mujoco.MjSpec, config: TaskConfig, task: Task, mount: mujoco.MjsBody) -> None:
@@ -246,11 +248,5 @@ def _add_point_finger(spec: mujoco.MjSpec, config: TaskConfig, task: Task, mount
     mu = task.finger_friction
     spec.add_pair(name="finger_block", geomname1="finger_tip", geomname2="block_geom", condim=3,
                   friction=[mu, mu, 0.005, 0.0001, 0.0001], solref=list(finger.solref), solimp=list(finger.solimp))
-    spec.add_sensor(name="ft_force", type=mujoco.mjtSensor.mjSENS_FORCE, objtype=mujoco.mjtObj.mjOBJ_SITE,
-                    objname="ft_site")
-    spec.add_sensor(name="ft_torque", type=mujoco.mjtSensor.mjSENS_TORQUE, objtype=mujoco.mjtObj.mjOBJ_SITE,
-                    objname="ft_site")
-    spec.add_sensor(name="tip_force", type=mujoco.mjtSensor.mjSENS_FORCE, objtype=mujoco.mjtObj.mjOBJ_SITE,
-                    objname="tip_site")
-    spec.add_sensor(name="tip_torque", type=mujoco.mjtSensor.mjSENS_TORQUE, objtype=mujoco.mjtObj.mjOBJ_SITE,
-                    objname="tip_site")
+    _add_wrench_sensors(spec, "ft", "ft_site")
+    _add_wrench_sensors(spec, "tip", "tip_site")
