@@ -35,8 +35,8 @@ class PolicyAgent:
         alpha: the residual scale (residual policies).
         name: shown in logs.
 
-    After each :meth:`act`, ``info`` holds ``base_action`` and ``residual_action`` for a
-    residual policy.
+    After each :meth:`act`, ``info`` holds, for a residual policy, the base agent's
+    ``info`` (e.g. the QP agent's estimate) with ``base_action`` and ``residual_action``.
     """
 
     def __init__(self, model: BaseAlgorithm, vecnormalize: VecNormalize | None = None,
@@ -73,7 +73,7 @@ class PolicyAgent:
             return np.clip(self._predict(obs), -1.0, 1.0)
         base_action = np.clip(np.asarray(self.base.act(obs), dtype=np.float32), -1.0, 1.0)
         residual = self._predict(residual_observation(obs, base_action))
-        self.info = {"base_action": base_action, "residual_action": residual}
+        self.info = {**getattr(self.base, "info", {}), "base_action": base_action, "residual_action": residual}
         return combine(base_action, residual, self.alpha)
 
 
