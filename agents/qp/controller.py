@@ -55,7 +55,29 @@ class ControlPlan:
     result: QPResult
 
 
-class TiltController:
+class ContactSchedule:
+    """What both control QPs (suction cup, point finger) keep between steps.
+
+    Subclasses set ``config`` (a :class:`ControllerConfig`), ``previous_forces`` and
+    ``initial_wrist_rotation``.
+    """
+
+    config: ControllerConfig
+    previous_forces: Array | None
+    initial_wrist_rotation: Array | None
+
+    def reset(self, wrist_rotation: Array) -> None:
+        """New episode: forget the previous forces, remember the wrist's start orientation."""
+        self.previous_forces = None
+        self.initial_wrist_rotation = np.asarray(wrist_rotation, dtype=np.float64).copy()
+
+    def threshold(self, angle: float) -> float:
+        """Eq. 10's normal-force threshold at a tilt angle."""
+        c = self.config
+        return c.late_normal_force if angle >= np.deg2rad(c.late_angle_deg) else c.normal_force
+
+
+class TiltController(ContactSchedule):
     """The control QP (see the module docstring)."""
 
     def __init__(self, kinematics: BlockTiltKinematics, task: Task, config: ControllerConfig) -> None:
@@ -131,16 +153,6 @@ class TiltController:
         self.relaxed = False
         self._threshold = float(config.normal_force)
         self._energy_row = kinematics.potential_energy_row()
-
-    def reset(self, wrist_rotation: Array) -> None:
-        """New episode: forget the previous forces, remember the wrist's start orientation."""
-        self.previous_forces = None
-        self.initial_wrist_rotation = np.asarray(wrist_rotation, dtype=np.float64).copy()
-
-    def threshold(self, angle: float) -> float:
-        """Eq. 10's normal-force threshold at a tilt angle."""
-        c = self.config
-        return c.late_normal_force if angle >= np.deg2rad(c.late_angle_deg) else c.normal_force
 
     def set_parameters(self, s: BlockState, W: Array, local: LocalCupModel, reference: float) -> float:
         """Write the parameters for state s, measured wrench W and the local cup model; returns the goal."""

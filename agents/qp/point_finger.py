@@ -37,7 +37,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from agents.qp.config import ControllerConfig, PointFingerConfig
-from agents.qp.controller import octagon_directions
+from agents.qp.controller import ContactSchedule, octagon_directions
 from agents.qp.fast_qp import CompiledQP, QPResult
 from agents.qp.kinematics import BlockState, BlockTiltKinematics, matrix_to_rotvec, skew
 from suction_gym.tasks import Task
@@ -141,7 +141,7 @@ class FingerPlan:
     result: QPResult
 
 
-class PointFingerController:
+class PointFingerController(ContactSchedule):
     """The control QP with a point-finger contact (see the module docstring)."""
 
     def __init__(self, kinematics: BlockTiltKinematics, task: Task, config: ControllerConfig,
@@ -205,16 +205,6 @@ class PointFingerController:
         self.initial_wrist_rotation: Array | None = None
         self._energy_row = kinematics.potential_energy_row()
         self._threshold = float(config.normal_force)
-
-    def reset(self, wrist_rotation: Array) -> None:
-        """New episode."""
-        self.previous_forces = None
-        self.initial_wrist_rotation = np.asarray(wrist_rotation, dtype=np.float64).copy()
-
-    def threshold(self, angle: float) -> float:
-        """Eq. 10's edge normal-force threshold at a tilt angle."""
-        c = self.config
-        return c.late_normal_force if angle >= np.deg2rad(c.late_angle_deg) else c.normal_force
 
     def deflection_jacobian(self, s: BlockState) -> Array:
         """``J_d`` (3 x 12): the finger's material point at the contact relative to the block's, contact frame.

@@ -344,7 +344,6 @@ class BlockTiltEnv(MujocoEnv):
         self._run_physics(settle, None)
         mujoco.mj_forward(self.model, d)
         self._edge_start_list = self._edge_points_world().tolist()
-        self._sensor.reset(self.np_random)
         self._last_obs = self._get_obs()
         return self._last_obs
 
@@ -552,7 +551,7 @@ class BlockTiltEnv(MujocoEnv):
         r00, r20, r11 = sign * r[0], r[6], sign * r[4]
         angle = math.atan2(-r20, r00)
         off_axis = math.acos(max(-1.0, min(1.0, r11)))
-        edge = (d.xpos[body] + self._edge_object @ d.xmat[body].reshape(3, 3).T).tolist()
+        edge = self._edge_points_world().tolist()
         start = self._edge_start_list
         slip = max(math.hypot(edge[k][0] - start[k][0], edge[k][1] - start[k][1]) for k in (0, 1))
         lift = min(edge[0][2], edge[1][2]) - self.perturbation.table_z_offset

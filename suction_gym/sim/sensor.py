@@ -45,9 +45,6 @@ class ForceTorqueSensor:
         else:
             self._std = np.repeat(np.asarray(p.ft_noise_std, dtype=np.float64), 3)
 
-    def reset(self, rng: np.random.Generator) -> None:
-        """Nothing carries over between episodes (kept for drift models)."""
-
     def true_wrench(self, data: mujoco.MjData, ids: SceneIds) -> NDArray[np.float64]:
         """Noise-free compensated reading: the cup's wrench on the robot, tool frame."""
         adr = ids.ft_sensor_adr
