@@ -73,8 +73,8 @@ class ScriptedTiltAgent:
         return action.astype(np.float32)
 
 
-def make_agent(model: str | None = None) -> ScriptedTiltAgent:
-    """Registry factory (``--agent scripted``); the scripted agent has no model."""
+def make_agent(model: str | None = None, **kwargs: Any) -> ScriptedTiltAgent:
+    """Registry factory (``--agent scripted``); the scripted agent has no model, ``kwargs`` its constructor's."""
     if model is not None:
         raise ValueError("the scripted agent takes no --model")
-    return ScriptedTiltAgent()
+    return ScriptedTiltAgent(**kwargs)

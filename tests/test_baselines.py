@@ -256,7 +256,7 @@ def test_point_finger_qp_never_plans_a_pulling_force(point_finger_episode) -> No
     assert len(planned) == len(infos), "every step planned"
     normals = np.array([f[2] for f in planned])
     assert normals.min() >= -1e-9, f"a pulling plan: {normals.min()}"
-    mu = agent.finger_controller.finger_friction
+    mu = agent.controller.finger_friction
     D = octagon_directions()
     for f in planned:
         assert np.min(mu * f[2] - D @ f[:2]) >= -1e-6, "the finger's friction cone (eq. 9)"

@@ -288,9 +288,9 @@ def test_configs_with_unknown_keys_are_refused_by_name(tmp_path: Path, change: d
 
 
 def test_missing_model_and_base_errors_are_clear(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    from agents.rl import residual
+    from agents import registry
 
-    monkeypatch.setitem(residual.BASE_AGENTS, "qp", "agents.qp.not_there:QPAgent")
+    monkeypatch.setitem(registry.AGENTS, "qp", "agents.qp.not_there:make_agent")
     with pytest.raises(ValueError, match=r"base agent 'qp' .* is not available.*base: scripted"):
         make_base_agent("qp")
     with pytest.raises(ValueError, match="--model"):

@@ -41,13 +41,14 @@ import numpy as np
 import scipy.sparse as sp
 from numpy.typing import NDArray
 
-from agents.qp.agent import calibration_dataset
+from agents.qp.agent import CalibrationSource, calibration_dataset, split_calibration, task_preset
 from agents.qp.config import QPAgentConfig, load_agent_config
 from agents.qp.controller import octagon_directions
 from agents.qp.cup_model import LocallyLinearCupModel
 from agents.qp.kinematics import BlockTiltKinematics, quat_to_matrix, rotvec_to_matrix, wrist_twist
+from suction_gym.calibration.dataset import CalibrationDataset
 from suction_gym.config import CONFIG_DIR, ConfigError, from_dict, load_yaml, merge
-from suction_gym.tasks import Task, available_tasks
+from suction_gym.tasks import Task
 
 Array = NDArray[np.float64]
 
@@ -268,6 +269,11 @@ class OpenLoopAgent:
     Args:
         config: an :class:`OpenLoopConfig`, a YAML path or mapping, or None for
             ``configs/agents/open_loop.yaml``.
+        calibration: the cup's calibration data: a
+            :class:`~suction_gym.calibration.dataset.CalibrationDataset` or its file; or a
+            mapping, taken as the config's ``calibration`` overrides; None: the QP agent
+            config's, by default :func:`suction_gym.calibration.calibration_for_task`
+            for the env's task preset.
         **overrides: overrides of the config's fields.
 
     ``plan`` holds the last plan; ``info`` the step's planned wrench and angle.
@@ -275,8 +281,13 @@ class OpenLoopAgent:
 
     name = "open_loop"
 
-    def __init__(self, config: OpenLoopConfig | str | Path | dict[str, Any] | None = None, **overrides: Any) -> None:
+    def __init__(self, config: OpenLoopConfig | str | Path | dict[str, Any] | None = None,
+                 calibration: CalibrationSource = None, **overrides: Any) -> None:
+        dataset, calibration_overrides = split_calibration(calibration)
+        if calibration_overrides:
+            overrides["calibration"] = calibration_overrides
         self.config = load_open_loop_config(config, **overrides)
+        self.calibration: CalibrationDataset | None = dataset
         self.task: Task | None = None
         self.model: LocallyLinearCupModel | None = None
         self.plan: OpenLoopPlan | None = None
@@ -300,10 +311,12 @@ class OpenLoopAgent:
             raise ConfigError(f"the open-loop planner needs the suction cup, the task has {task.effector!r}")
         self.task = task
         qp = self.qp_config()
-        preset = task.name if task.name in available_tasks() else "light"
-        model_key = (preset, repr(qp.calibration), repr(qp.model))
+        if self.calibration is not None:
+            model_key: tuple[Any, ...] = ("given", id(self.calibration), repr(qp.model))
+        else:
+            model_key = (task_preset(task), repr(qp.calibration), repr(qp.model))
         if self.model is None or self._model_key != model_key:
-            dataset = calibration_dataset(qp, preset)
+            dataset = self.calibration if self.calibration is not None else calibration_dataset(qp, task_preset(task))
             self.model = LocallyLinearCupModel.from_dataset(dataset, method=qp.model.method, **qp.model.options)
             q = self.config.wrench_quantile
             self.wrench_range = None if q is None else (np.quantile(dataset.W, q, axis=0),
@@ -337,6 +350,6 @@ class OpenLoopAgent:
         return action.astype(np.float32)
 
 
-def make_agent(model: str | None = None) -> OpenLoopAgent:
+def make_agent(model: str | None = None, **kwargs: Any) -> OpenLoopAgent:
     """Registry factory (``--agent open_loop``): ``model`` is an optional config YAML (default ``open_loop.yaml``)."""
-    return OpenLoopAgent(model)
+    return OpenLoopAgent(model, **kwargs)

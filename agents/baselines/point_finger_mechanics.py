@@ -30,7 +30,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import NDArray
 
 
 @dataclass(frozen=True)
@@ -144,7 +143,3 @@ class PointFingerMechanics:
         """Whether a quasi-static tilt from flat to ``target`` exists."""
         reached = self.max_angle(offset, up_to=target)
         return reached is not None and reached >= target - 1e-9
-
-    def required_friction_profile(self, offset: float, angles: NDArray[np.float64]) -> NDArray[np.float64]:
-        """``required_friction`` along a trajectory of angles."""
-        return np.array([self.required_friction(float(t), offset) for t in angles])

@@ -1,24 +1,27 @@
 """The paper's QP agent: cup model + state estimation (Sec. 5) + robust control (Sec. 6).
 
 The agent knows the nominal task (``env.unwrapped.task``), a calibration data set of
-its cup from the calibration rig (Sec. 7.2; collected on first use and cached on disk)
-and the observations, nothing of the simulator. Per step it estimates the block's
-tilt from the wrist pose and the F/T wrench (:mod:`agents.qp.estimator`), plans the
-wrist's twist and the contact forces towards the reference
-(:mod:`agents.qp.controller`) and returns the twist as a unit action. A failed control
-QP returns the hold action (zeros), says so in ``info`` and is counted.
+its cup (Sec. 7.2), which it is handed (``calibration=``) or, by default, gets from
+:func:`suction_gym.calibration.calibration_for_task` for the task's preset (collected on
+the simulated rig on first use and cached on disk), and the observations, nothing of
+the simulator. Per step it estimates the block's tilt from the wrist pose and the F/T
+wrench (:mod:`agents.qp.estimator`), plans the wrist's twist and the contact forces
+towards the reference (:mod:`agents.qp.controller`) and returns the twist as a unit
+action. A failed control QP returns the hold action (zeros), says so in ``info`` and
+is counted.
 
-With a point finger on the wrist (``task.effector == "point_finger"``, config
-``configs/agents/qp_point_finger.yaml``) the same agent estimates from the finger's
-contact geometry and controls with the finger's unilateral contact instead of the seal
-(:mod:`agents.qp.point_finger`); it needs no cup model then.
+One :meth:`QPAgent.act` serves both effectors; what differs is an :class:`~agents.qp.effector.EffectorQP`
+strategy: :class:`SuctionCupQP` (the cup model, the seal's bounds) or, with a point
+finger on the wrist (``task.effector == "point_finger"``, config
+``configs/agents/qp_point_finger.yaml``), :class:`~agents.qp.point_finger.PointFingerQP`
+(the finger's contact geometry and unilateral contact instead of the seal; no cup
+model, no calibration).
 """
 
 from __future__ import annotations
 
-import dataclasses
-import os
 import time
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -26,49 +29,104 @@ import numpy as np
 from numpy.typing import NDArray
 
 from agents.qp.config import QPAgentConfig, load_agent_config
-from agents.qp.controller import TiltController
+from agents.qp.controller import ControlPlan, TiltController
 from agents.qp.cup_model import LocallyLinearCupModel
-from agents.qp.estimator import TiltEstimator
+from agents.qp.effector import EffectorQP
+from agents.qp.estimator import Estimate, TiltEstimator
 from agents.qp.kinematics import BlockTiltKinematics, quat_to_matrix
 from agents.qp.local_model import linearise
-from agents.qp.point_finger import PointFingerController, PointFingerEstimator
+from agents.qp.point_finger import PointFingerQP
+from suction_gym.calibration import calibration_for_task
 from suction_gym.calibration.dataset import CalibrationDataset
 from suction_gym.config import CONFIG_DIR, ConfigError
 from suction_gym.spaces import OBS_SLICES
 from suction_gym.tasks import Task, available_tasks
 
-#: Environment variable that moves the calibration cache.
-CACHE_ENV_VAR = "SUCTION_GYM_CACHE"
+Array = NDArray[np.float64]
+#: What ``calibration=`` accepts: a data set, a data-set file, or overrides of the config's ``calibration``.
+CalibrationSource = CalibrationDataset | str | Path | Mapping[str, Any] | None
 
 
-def default_cache_dir() -> Path:
-    """``$SUCTION_GYM_CACHE`` or ``~/.cache/suction_gym``."""
-    root = os.environ.get(CACHE_ENV_VAR)
-    return Path(root) if root else Path.home() / ".cache" / "suction_gym"
+def task_preset(task: Task) -> str:
+    """The preset whose cup the task's calibration comes from (a task that is no preset: ``"light"``'s cup)."""
+    return task.name if task.name in available_tasks() else "light"
 
 
 def calibration_dataset(config: QPAgentConfig, preset: str = "light") -> CalibrationDataset:
-    """The agent's calibration data: the configured file, or the rig's run (cached on disk).
+    """The calibration data a QP agent config names: its ``dataset`` file, or the rig's for ``preset``.
 
-    The cache file is keyed by the rig's fingerprint (its model, cup law and settings),
-    the sample count and the seed, so a changed cup law or rig collects afresh.
+    The rig's run comes from :func:`suction_gym.calibration.calibration_for_task`
+    (cached on disk, keyed on the rig's fingerprint, the sample count and the seed).
     """
     cal = config.calibration
     if cal.dataset is not None:
         return CalibrationDataset.load(cal.dataset)
-    from suction_gym.calibration.rig import CalibrationRig, RigConfig
-    from suction_gym.config import from_dict
+    return calibration_for_task(preset, n_samples=cal.n_samples, seed=cal.seed, rig=cal.rig,
+                                cache_dir=cal.cache_dir, progress=cal.progress)
 
-    rig_config = from_dict(RigConfig, {**cal.rig, "n_samples": cal.n_samples, "seed": cal.seed},
-                           where="qp agent calibration.rig")
-    rig = CalibrationRig(preset, config=rig_config)
-    folder = Path(cal.cache_dir) if cal.cache_dir else default_cache_dir()
-    path = folder / "calibration" / f"rig_{preset}_{rig.fingerprint()}_n{cal.n_samples}_s{cal.seed}.npz"
-    if path.is_file():
-        return CalibrationDataset.load(path)
-    dataset = rig.collect(progress=cal.progress)
-    dataset.save(path)
-    return dataset
+
+def split_calibration(calibration: CalibrationSource) -> tuple[CalibrationDataset | None, dict[str, Any]]:
+    """``calibration=`` as (a given data set or None, overrides of the config's ``calibration`` section)."""
+    if calibration is None:
+        return None, {}
+    if isinstance(calibration, CalibrationDataset):
+        return calibration, {}
+    if isinstance(calibration, Mapping):
+        return None, dict(calibration)
+    if isinstance(calibration, (str, Path)):
+        path = Path(calibration)
+        if not path.is_file():
+            raise FileNotFoundError(f"calibration data set {str(path)!r} does not exist")
+        return CalibrationDataset.load(path), {}
+    raise TypeError(f"calibration must be a CalibrationDataset, a path or a mapping of settings, "
+                    f"got {type(calibration).__name__}")
+
+
+class SuctionCupQP(EffectorQP):
+    """The paper's agent with the suction cup: cup-model estimator (Sec. 5) and the seal's control QP (Sec. 6)."""
+
+    def __init__(self, kinematics: BlockTiltKinematics, task: Task, config: QPAgentConfig,
+                 model: LocallyLinearCupModel) -> None:
+        self.config = config
+        self.model = model
+        self.estimator = TiltEstimator(kinematics, config.estimator)
+        self.controller = TiltController(kinematics, task, config.controller)
+
+    def reset(self, task: Task) -> None:
+        self.estimator.reset(0.0)
+        self.controller.reset(quat_to_matrix(task.initial_wrist_quat))
+
+    def estimate(self, wrist_position: Array, wrist_rotation: Array, reading: Array) -> Estimate:
+        cfg = self.config
+        return self.estimator.update(wrist_position, wrist_rotation, reading, self.model, cfg.backend, cfg.fallback)
+
+    def plan(self, estimate: Estimate, reference: float) -> ControlPlan:
+        cfg = self.config
+        local = estimate.local  # "shared": the estimator's linearisation
+        if cfg.controller.linearise_at == "estimate":
+            local = linearise(self.model, estimate.state.X, cfg.estimator.slope)
+        return self.controller.plan(estimate.state, estimate.wrench, local, reference, cfg.backend, cfg.fallback)
+
+    def report(self, estimate: Estimate, plan: ControlPlan) -> dict[str, Any]:
+        cfg = self.config
+        gap = None
+        if cfg.crosscheck and plan.velocity is not None and cfg.fallback is not None:
+            check = self.controller.qp.solve(cfg.fallback)  # same parameters, another backend
+            gap = float("inf") if not check.ok else float(max(
+                np.max(np.abs(check.values["v"] - plan.velocity)),
+                np.max(np.abs(check.values["lambda"] - plan.forces))))
+        est = estimate.result
+        return {
+            "estimated_contact_offset": estimate.state.contact_offset,
+            "estimated_displacement": estimate.state.X,
+            "measured_displacement": estimate.measured_displacement,
+            "contact_wrench": estimate.wrench,
+            "estimator_status": est.status if est is not None else "skipped",
+            "estimator_backend": est.backend if est is not None else None,
+            "estimator_solve_time": est.solve_time if est is not None else 0.0,
+            "friction_relaxed": self.controller.relaxed,
+            "crosscheck_gap": gap,
+        }
 
 
 class QPAgent:
@@ -77,6 +135,12 @@ class QPAgent:
     Args:
         config: a :class:`QPAgentConfig`, a YAML path or mapping, or None for
             ``configs/agents/qp.yaml``.
+        calibration: the cup's calibration data: a
+            :class:`~suction_gym.calibration.dataset.CalibrationDataset` or its file
+            (``.npz``); or a mapping, taken as overrides of the config's ``calibration``
+            section (e.g. ``{"progress": False}``); None: the config's, by default
+            :func:`suction_gym.calibration.calibration_for_task` for the env's task
+            preset. Unused with the point finger.
         **overrides: nested overrides of the config's fields, e.g.
             ``backend="clarabel"`` or ``controller={"normal_force": 3.0}``.
 
@@ -86,20 +150,32 @@ class QPAgent:
 
     name = "qp"
 
-    def __init__(self, config: QPAgentConfig | str | Path | dict[str, Any] | None = None, **overrides: Any) -> None:
+    def __init__(self, config: QPAgentConfig | str | Path | dict[str, Any] | None = None,
+                 calibration: CalibrationSource = None, **overrides: Any) -> None:
+        dataset, calibration_overrides = split_calibration(calibration)
+        if calibration_overrides:
+            overrides["calibration"] = calibration_overrides
         self.config = load_agent_config(config, **overrides)
+        self.calibration = dataset
         self.task: Task | None = None
         self.model: LocallyLinearCupModel | None = None
-        self.estimator: TiltEstimator | None = None
-        self.controller: TiltController | None = None
+        self.effector = "suction_cup"
+        self.effector_qp: EffectorQP | None = None
         self.info: dict[str, Any] = {}
         self.failures = 0
         self.steps = 0
         self._model_key: tuple[Any, ...] | None = None
         self._compiled_key: tuple[Any, ...] | None = None
-        self.effector = "suction_cup"
-        self.finger_estimator: PointFingerEstimator | None = None
-        self.finger_controller: PointFingerController | None = None
+
+    @property
+    def estimator(self) -> Any:
+        """The effector's estimator (:class:`~agents.qp.estimator.TiltEstimator` for the cup)."""
+        return None if self.effector_qp is None else self.effector_qp.estimator
+
+    @property
+    def controller(self) -> Any:
+        """The effector's control QP (:class:`~agents.qp.controller.TiltController` for the cup)."""
+        return None if self.effector_qp is None else self.effector_qp.controller
 
     # ------------------------------------------------------------------ episode
     def reset(self, env: Any) -> None:
@@ -114,114 +190,50 @@ class QPAgent:
         self.failures = 0
         self.steps = 0
         self.info = {}
-        if effector == "point_finger":
-            self._reset_point_finger(task)
-            return
-        preset = task.name if task.name in available_tasks() else "light"
-        model_key = (preset, dataclasses.astuple(self.config.calibration), repr(self.config.model))
+        compiled_key = (effector, id(task), task.name, task.finger_offset, task.tilt_direction, task.target_angle)
+        if effector == "suction_cup":
+            self._load_model(task)
+        if self.effector_qp is None or self._compiled_key != compiled_key:
+            kinematics = BlockTiltKinematics(task)
+            self.kinematics = kinematics
+            if effector == "point_finger":
+                self.effector_qp = PointFingerQP(kinematics, task, self.config)
+            else:
+                assert self.model is not None
+                self.effector_qp = SuctionCupQP(kinematics, task, self.config, self.model)
+            self._compiled_key = compiled_key
+        elif isinstance(self.effector_qp, SuctionCupQP):
+            self.effector_qp.model = self.model
+        self.effector_qp.reset(task)
+
+    def _load_model(self, task: Task) -> None:
+        """The cup model from the given calibration data, or the config's (once per data set)."""
+        if self.calibration is not None:
+            model_key: tuple[Any, ...] = ("given", id(self.calibration), repr(self.config.model))
+        else:
+            model_key = (task_preset(task), repr(self.config.calibration), repr(self.config.model))
         if self.model is None or self._model_key != model_key:
-            dataset = calibration_dataset(self.config, preset)
+            dataset = self.calibration
+            if dataset is None:
+                dataset = calibration_dataset(self.config, task_preset(task))
             self.model = LocallyLinearCupModel.from_dataset(
                 dataset, method=self.config.model.method, **self.config.model.options)
             self._model_key = model_key
-        compiled_key = (id(task), task.name, task.finger_offset, task.tilt_direction, task.target_angle)
-        if self.estimator is None or self.controller is None or self._compiled_key != compiled_key:
-            self.kinematics = BlockTiltKinematics(task)
-            self.estimator = TiltEstimator(self.kinematics, self.config.estimator)
-            self.controller = TiltController(self.kinematics, task, self.config.controller)
-            self._compiled_key = compiled_key
-        self.estimator.reset(0.0)
-        self.controller.reset(quat_to_matrix(task.initial_wrist_quat))
-
-    def _reset_point_finger(self, task: Task) -> None:
-        """The point finger's estimator and controller (compiled once per task); no cup model."""
-        key = ("point_finger", id(task), task.name, task.finger_offset, task.tilt_direction, task.target_angle)
-        if self.finger_controller is None or self._compiled_key != key:
-            self.kinematics = BlockTiltKinematics(task)
-            self.finger_estimator = PointFingerEstimator(self.kinematics, task, self.config.point_finger)
-            self.finger_controller = PointFingerController(self.kinematics, task, self.config.controller,
-                                                           self.config.point_finger)
-            self._compiled_key = key
-        self.finger_estimator.reset(0.0, task.finger_offset)
-        self.finger_controller.reset(quat_to_matrix(task.initial_wrist_quat))
 
     # ------------------------------------------------------------------ control
     def act(self, obs: NDArray[np.floating]) -> NDArray[np.float32]:
         """The unit wrist twist for this step (zeros when the control QP fails)."""
-        if self.effector == "point_finger":
-            return self._act_point_finger(obs)
-        assert self.task is not None and self.estimator is not None and self.controller is not None, \
-            "call reset(env) before act()"
+        effector_qp = self.effector_qp
+        assert self.task is not None and effector_qp is not None, "call reset(env) before act()"
         start = time.perf_counter()
         obs = np.asarray(obs, dtype=np.float64)
-        cfg = self.config
         wrist_position = obs[OBS_SLICES["wrist_pos"]]
         wrist_rotation = quat_to_matrix(obs[OBS_SLICES["wrist_quat"]])
         reading = obs[OBS_SLICES["wrench"]]
         reference = float(obs[OBS_SLICES["reference"]][0])
-        estimate = self.estimator.update(wrist_position, wrist_rotation, reading, self.model,
-                                         cfg.backend, cfg.fallback)
+        estimate = effector_qp.estimate(wrist_position, wrist_rotation, reading)
         t_estimate = time.perf_counter()
-        local = estimate.local  # "shared": the estimator's linearisation
-        if cfg.controller.linearise_at == "estimate":
-            local = linearise(self.model, estimate.state.X, cfg.estimator.slope)
-        plan = self.controller.plan(estimate.state, estimate.wrench, local, reference, cfg.backend, cfg.fallback)
-        if plan.velocity is None:
-            action = np.zeros(6, dtype=np.float32)  # the safe hold
-            self.failures += 1
-        else:
-            scale = np.asarray(self.task.action_scale)
-            action = np.clip(plan.velocity[6:12] / scale, -1.0, 1.0).astype(np.float32)
-        end = time.perf_counter()
-        gap = None
-        if cfg.crosscheck and plan.velocity is not None and cfg.fallback is not None:
-            check = self.controller.qp.solve(cfg.fallback)  # same parameters, another backend
-            gap = float("inf") if not check.ok else float(max(
-                np.max(np.abs(check.values["v"] - plan.velocity)),
-                np.max(np.abs(check.values["lambda"] - plan.forces))))
-        self.steps += 1
-        est = estimate.result
-        self.info = {
-            "estimated_angle": estimate.angle,
-            "estimated_object_rotation": estimate.state.object_rotation,
-            "estimated_object_position": estimate.state.object_position,
-            "estimated_contact_offset": estimate.state.contact_offset,
-            "estimated_displacement": estimate.state.X,
-            "measured_displacement": estimate.measured_displacement,
-            "contact_wrench": estimate.wrench,
-            "planned_forces": plan.forces,
-            "planned_velocity": plan.velocity,
-            "goal": plan.goal,
-            "normal_threshold": plan.normal_force,
-            "estimator_status": est.status if est is not None else "skipped",
-            "estimator_backend": est.backend if est is not None else None,
-            "controller_status": plan.result.status,
-            "controller_backend": plan.result.backend,
-            "hold": plan.velocity is None,
-            "friction_relaxed": self.controller.relaxed,
-            "failures": self.failures,
-            "estimate_time": t_estimate - start,
-            "control_time": end - t_estimate,
-            "estimator_solve_time": est.solve_time if est is not None else 0.0,
-            "controller_solve_time": plan.result.solve_time,
-            "act_time": end - start,
-            "crosscheck_gap": gap,
-        }
-        return action
-
-
-    def _act_point_finger(self, obs: NDArray[np.floating]) -> NDArray[np.float32]:
-        """:meth:`act` with the point finger (:mod:`agents.qp.point_finger`)."""
-        assert self.task is not None and self.finger_controller is not None, "call reset(env) before act()"
-        start = time.perf_counter()
-        obs = np.asarray(obs, dtype=np.float64)
-        cfg = self.config
-        wrist_position = obs[OBS_SLICES["wrist_pos"]]
-        wrist_rotation = quat_to_matrix(obs[OBS_SLICES["wrist_quat"]])
-        reference = float(obs[OBS_SLICES["reference"]][0])
-        estimate = self.finger_estimator.update(wrist_position, wrist_rotation, obs[OBS_SLICES["wrench"]])
-        t_estimate = time.perf_counter()
-        plan = self.finger_controller.plan(estimate.state, estimate.force, reference, cfg.backend, cfg.fallback)
+        plan = effector_qp.plan(estimate, reference)
         if plan.velocity is None:
             action = np.zeros(6, dtype=np.float32)  # the safe hold
             self.failures += 1
@@ -233,19 +245,15 @@ class QPAgent:
             "estimated_angle": estimate.angle,
             "estimated_object_rotation": estimate.state.object_rotation,
             "estimated_object_position": estimate.state.object_position,
-            "estimated_contact_offset": estimate.contact_offset,
-            "in_contact": estimate.in_contact,
-            "contact_wrench": estimate.force,
             "planned_forces": plan.forces,
-            "planned_finger_force": None if plan.forces is None else plan.forces[6:9],
             "planned_velocity": plan.velocity,
             "goal": plan.goal,
             "normal_threshold": plan.normal_force,
-            "estimator_status": "geometric",
             "controller_status": plan.result.status,
             "controller_backend": plan.result.backend,
             "hold": plan.velocity is None,
             "failures": self.failures,
+            **effector_qp.report(estimate, plan),
             "estimate_time": t_estimate - start,
             "control_time": end - t_estimate,
             "controller_solve_time": plan.result.solve_time,
@@ -254,16 +262,16 @@ class QPAgent:
         return action
 
 
-def make_agent(model: str | None = None) -> QPAgent:
-    """Factory for ``agents.registry``: ``model`` is an optional agent config YAML (``configs/agents/qp.yaml``)."""
-    return QPAgent(model)
+def make_agent(model: str | None = None, **kwargs: Any) -> QPAgent:
+    """Registry factory ``qp``: ``model`` is an optional agent config YAML (``configs/agents/qp.yaml``)."""
+    return QPAgent(model, **kwargs)
 
 
-def make_point_finger_agent(model: str | None = None) -> QPAgent:
+def make_point_finger_agent(model: str | None = None, **kwargs: Any) -> QPAgent:
     """Registry factory ``qp_point_finger``: ``configs/agents/qp_point_finger.yaml`` unless ``model`` names another."""
-    return QPAgent(model or CONFIG_DIR / "agents" / "qp_point_finger.yaml")
+    return QPAgent(model or CONFIG_DIR / "agents" / "qp_point_finger.yaml", **kwargs)
 
 
-def make_keep_orientation_agent(model: str | None = None) -> QPAgent:
+def make_keep_orientation_agent(model: str | None = None, **kwargs: Any) -> QPAgent:
     """Registry factory ``qp_keep_orientation``: a strong C_rot towards the start (large cup bends)."""
-    return QPAgent(model or CONFIG_DIR / "agents" / "qp_keep_orientation.yaml")
+    return QPAgent(model or CONFIG_DIR / "agents" / "qp_keep_orientation.yaml", **kwargs)

@@ -76,8 +76,11 @@ class EstimatorConfig:
 
 
 @dataclass(frozen=True)
-class ControllerConfig:
-    """Control (paper Sec. 6), weights in J per unit squared (SI).
+class ControlQPConfig:
+    """The control QP (paper Sec. 6), weights in J per unit squared (SI).
+
+    Not to be confused with :class:`suction_gym.tasks.ControlConfig`, the environment's
+    control period and per-step bounds.
 
     Attributes:
         friction: block-table friction coefficient of the cones (eq. 9); None: the task's.
@@ -184,7 +187,7 @@ class QPAgentConfig:
     calibration: CalibrationConfig = field(default_factory=CalibrationConfig)
     model: ModelConfig = field(default_factory=ModelConfig)
     estimator: EstimatorConfig = field(default_factory=EstimatorConfig)
-    controller: ControllerConfig = field(default_factory=ControllerConfig)
+    controller: ControlQPConfig = field(default_factory=ControlQPConfig)
     effector: str | None = None
     point_finger: PointFingerConfig = field(default_factory=PointFingerConfig)
 

@@ -24,7 +24,7 @@ import cvxpy as cp
 import numpy as np
 from numpy.typing import NDArray
 
-from agents.qp.config import ControllerConfig
+from agents.qp.config import ControlQPConfig
 from agents.qp.fast_qp import CompiledQP, QPResult
 from agents.qp.kinematics import BlockState, BlockTiltKinematics, matrix_to_rotvec
 from agents.qp.local_model import LocalCupModel
@@ -37,11 +37,6 @@ def octagon_directions() -> Array:
     """The eight ``d_k = (sin(k pi/4), cos(k pi/4))`` of eq. 9."""
     k = np.arange(1, 9)
     return np.stack([np.sin(k * np.pi / 4.0), np.cos(k * np.pi / 4.0)], axis=1)
-
-
-def friction_cone_rows(mu: float) -> Array:
-    """Eq. 9 as ``F f >= 0`` (8 x 3) for a force f in a frame whose z is the contact normal."""
-    return np.column_stack([-octagon_directions(), np.full(8, mu)])
 
 
 @dataclass
@@ -58,11 +53,11 @@ class ControlPlan:
 class ContactSchedule:
     """What both control QPs (suction cup, point finger) keep between steps.
 
-    Subclasses set ``config`` (a :class:`ControllerConfig`), ``previous_forces`` and
+    Subclasses set ``config`` (a :class:`ControlQPConfig`), ``previous_forces`` and
     ``initial_wrist_rotation``.
     """
 
-    config: ControllerConfig
+    config: ControlQPConfig
     previous_forces: Array | None
     initial_wrist_rotation: Array | None
 
@@ -80,7 +75,7 @@ class ContactSchedule:
 class TiltController(ContactSchedule):
     """The control QP (see the module docstring)."""
 
-    def __init__(self, kinematics: BlockTiltKinematics, task: Task, config: ControllerConfig) -> None:
+    def __init__(self, kinematics: BlockTiltKinematics, task: Task, config: ControlQPConfig) -> None:
         self.kin = kinematics
         self.config = config
         mu = float(task.friction if config.friction is None else config.friction)

@@ -31,15 +31,17 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import cvxpy as cp
 import numpy as np
 from numpy.typing import NDArray
 
-from agents.qp.config import ControllerConfig, PointFingerConfig
+from agents.qp.config import ControlQPConfig, PointFingerConfig, QPAgentConfig
 from agents.qp.controller import ContactSchedule, octagon_directions
+from agents.qp.effector import EffectorQP
 from agents.qp.fast_qp import CompiledQP, QPResult
-from agents.qp.kinematics import BlockState, BlockTiltKinematics, matrix_to_rotvec, skew
+from agents.qp.kinematics import BlockState, BlockTiltKinematics, matrix_to_rotvec, quat_to_matrix, skew
 from suction_gym.tasks import Task
 
 Array = NDArray[np.float64]
@@ -144,7 +146,7 @@ class FingerPlan:
 class PointFingerController(ContactSchedule):
     """The control QP with a point-finger contact (see the module docstring)."""
 
-    def __init__(self, kinematics: BlockTiltKinematics, task: Task, config: ControllerConfig,
+    def __init__(self, kinematics: BlockTiltKinematics, task: Task, config: ControlQPConfig,
                  finger: PointFingerConfig) -> None:
         self.kin = kinematics
         self.config = config
@@ -268,3 +270,33 @@ class PointFingerController(ContactSchedule):
         self.qp.sync_parameters()
         self.v.value, self.lam.value = velocity, forces
         return max(float(np.max(np.abs(c.violation()), initial=0.0)) for c in self.constraints)
+
+
+class PointFingerQP(EffectorQP):
+    """The QP agent's point-finger strategy: the geometric estimator and the finger's control QP."""
+
+    def __init__(self, kinematics: BlockTiltKinematics, task: Task, config: QPAgentConfig) -> None:
+        self.config = config
+        self.estimator = PointFingerEstimator(kinematics, task, config.point_finger)
+        self.controller = PointFingerController(kinematics, task, config.controller, config.point_finger)
+
+    def reset(self, task: Task) -> None:
+        self.estimator.reset(0.0, task.finger_offset)
+        self.controller.reset(quat_to_matrix(task.initial_wrist_quat))
+
+    def estimate(self, wrist_position: Array, wrist_rotation: Array, reading: Array) -> FingerEstimate:
+        return self.estimator.update(wrist_position, wrist_rotation, reading)
+
+    def plan(self, estimate: FingerEstimate, reference: float) -> FingerPlan:
+        cfg = self.config
+        return self.controller.plan(estimate.state, estimate.force, reference, cfg.backend, cfg.fallback)
+
+    def report(self, estimate: FingerEstimate, plan: FingerPlan) -> dict[str, Any]:
+        return {
+            "estimated_contact_offset": estimate.contact_offset,
+            "in_contact": estimate.in_contact,
+            "contact_wrench": estimate.force,
+            "planned_finger_force": None if plan.forces is None else plan.forces[6:9],
+            "estimator_status": "geometric",
+            "estimator_solve_time": 0.0,
+        }

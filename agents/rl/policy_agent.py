@@ -20,7 +20,8 @@ from numpy.typing import NDArray
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.vec_env import VecNormalize
 
-from agents.rl.residual import BaseAgent, combine, make_base_agent, residual_observation
+from agents.base import Agent
+from agents.rl.residual import combine, make_base_agent, residual_observation
 from agents.rl.train import ALGOS, TrainConfig, train_config_from_dict, vecnormalize_path
 from suction_gym.config import load_yaml
 
@@ -40,7 +41,7 @@ class PolicyAgent:
     """
 
     def __init__(self, model: BaseAlgorithm, vecnormalize: VecNormalize | None = None,
-                 base: BaseAgent | None = None, alpha: float = 0.2, name: str = "rl") -> None:
+                 base: Agent | None = None, alpha: float = 0.2, name: str = "rl") -> None:
         self.model = model
         self.vecnormalize = vecnormalize
         self.base = base

@@ -11,50 +11,39 @@ acts on the raw observation: it knows only what it knows without the wrapper.
 
 from __future__ import annotations
 
-import importlib
-from typing import Any, Protocol
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 from numpy.typing import NDArray
 
-#: Base agents by name: ``"module:class"``, imported lazily.
-BASE_AGENTS: dict[str, str] = {
-    "qp": "agents.qp.agent:QPAgent",
-    "scripted": "agents.scripted:ScriptedTiltAgent",
-}
+from agents.base import Agent
+from agents.registry import AGENTS, BASE_AGENTS, AgentUnavailableError, agent_factory
+
 DEFAULT_BASE = "qp"
 
 
-class BaseAgent(Protocol):
-    """What the wrapper needs of a base agent: the project's agent interface."""
+def make_base_agent(name: str = DEFAULT_BASE, **kwargs: Any) -> Agent:
+    """The base agent ``name`` (one of :data:`agents.registry.BASE_AGENTS`), imported only when asked for.
 
-    def reset(self, env: Any) -> None: ...
-
-    def act(self, obs: NDArray[np.float64]) -> NDArray[np.floating]: ...
-
-
-def make_base_agent(name: str = DEFAULT_BASE, **kwargs: Any) -> BaseAgent:
-    """The base agent ``name`` ("qp" or "scripted"), imported only when asked for.
+    ``kwargs`` go to the agent's constructor (a residual config's ``base_kwargs``).
 
     Raises:
-        ValueError: for an unknown name, or when the agent's module is not importable
-            (the QP agent is missing from this checkout): the message says to pass
-            ``base="scripted"`` instead.
+        ValueError: for a name that is no base agent, or when the agent's module is not
+            importable (the QP agent is missing from this checkout): the message says to
+            pass ``base="scripted"`` instead.
     """
     if name not in BASE_AGENTS:
         raise ValueError(f"unknown base agent {name!r}; known base agents: {sorted(BASE_AGENTS)}")
-    module_name, class_name = BASE_AGENTS[name].split(":")
     try:
-        module = importlib.import_module(module_name)
-        cls = getattr(module, class_name)
-    except (ImportError, AttributeError) as error:
+        factory = agent_factory(name)
+    except AgentUnavailableError as error:
         raise ValueError(
-            f"base agent {name!r} ({BASE_AGENTS[name]}) is not available: {error}. "
+            f"base agent {name!r} ({AGENTS[name]}) is not available: {error.__cause__}. "
             f"Use another base, e.g. base: scripted in the residual config or --base scripted."
         ) from error
-    return cls(**kwargs)
+    return factory(None, **kwargs)
 
 
 def residual_observation(obs: NDArray[np.floating], base_action: NDArray[np.floating]) -> NDArray[np.float64]:
@@ -73,7 +62,7 @@ class ResidualWrapper(gym.Wrapper):
 
     Args:
         env: the block-tilt environment (action ``Box(-1, 1, (6,))``).
-        base: the base agent, or its name in :data:`BASE_AGENTS`.
+        base: the base agent, or its name in :data:`agents.registry.BASE_AGENTS`.
         alpha: scale of the residual in units of the action range; 0.1-0.3 keeps the
             residual a correction while leaving room to fix a wrong model.
 
@@ -86,7 +75,7 @@ class ResidualWrapper(gym.Wrapper):
     the burn-in uses it to collect base-policy transitions.
     """
 
-    def __init__(self, env: gym.Env, base: BaseAgent | str = DEFAULT_BASE, alpha: float = 0.2) -> None:
+    def __init__(self, env: gym.Env, base: Agent | str = DEFAULT_BASE, alpha: float = 0.2) -> None:
         super().__init__(env)
         if not 0.0 < alpha <= 1.0:
             raise ValueError(f"alpha must be in (0, 1], got {alpha}")
