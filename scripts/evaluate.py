@@ -236,9 +236,8 @@ class BaselineScenario:
 def _point_finger_mu1() -> Any:
     """The point-finger QP agent told a finger friction of 1 (twice the true 0.5): it plans what mechanics forbids."""
     from agents.qp.agent import QPAgent
-    from suction_gym.config import CONFIG_DIR
 
-    return QPAgent(CONFIG_DIR / "agents" / "qp_point_finger.yaml", point_finger={"friction": 1.0})
+    return QPAgent("qp_point_finger", point_finger={"friction": 1.0})
 
 
 def _open_loop_pressing_less() -> Any:
@@ -256,12 +255,11 @@ def point_finger_analysis(offset: float, target_angle_deg: float = 60.0) -> dict
     """What the mechanics says of a point-finger tilt at ``offset``: physically and within the QP's margins."""
     from agents.baselines.point_finger_mechanics import PointFingerMechanics
     from agents.qp.config import load_agent_config
-    from suction_gym.config import CONFIG_DIR
     from suction_gym.tasks import load_task_config, make_task
 
     task = make_task(load_task_config("light"), offset, effector="point_finger", target_angle_deg=target_angle_deg)
     physics = PointFingerMechanics.from_task(task)
-    cfg = load_agent_config(CONFIG_DIR / "agents" / "qp_point_finger.yaml")
+    cfg = load_agent_config("qp_point_finger")
     c = cfg.controller
     margins = PointFingerMechanics.from_task(
         task, edge_friction=c.friction, finger_friction=cfg.point_finger.friction_scale * task.finger_friction,
@@ -661,7 +659,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--json", default=None, help="also write the results JSON here")
     parser.add_argument("--env", default="sim", choices=["sim", "real"],
                         help="sim: BlockTilt-v0; real: BlockTiltReal-v0 on the rig of --config")
-    parser.add_argument("--config", default="configs/real/twin.yaml", help="rig config for --env real")
+    parser.add_argument("--config", default="twin", help="rig preset name or YAML path for --env real")
     parser.add_argument("--twin", action="store_true",
                         help="with --env real: serve the rig's loopback digital twin in this process")
     parser.add_argument("--suite", default=None, choices=["paper"],

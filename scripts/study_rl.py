@@ -146,9 +146,10 @@ def _study_eval_callback(make_agent: Callable[[Any], Any], seeds: Sequence[int],
 def study_config(method: str, seed: int, settings: dict[str, Any]) -> Any:
     """The training config of one run: the shipped YAML with the study's overrides."""
     from agents.rl.train import train_config_from_dict
-    from suction_gym.config import CONFIG_DIR, load_yaml, merge
+    from suction_gym.config import load_yaml, merge
 
-    default = CONFIG_DIR / "train" / ("residual_sac.yaml" if method == "residual" else "sac.yaml")
+    train_configs = Path(__file__).resolve().parent.parent / "configs" / "train"
+    default = train_configs / ("residual_sac.yaml" if method == "residual" else "sac.yaml")
     data = load_yaml(settings[f"{method}_config"] or default)
     steps = settings["residual_steps"] if method == "residual" else settings["scratch_steps"]
     override: dict[str, Any] = {

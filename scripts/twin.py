@@ -1,9 +1,9 @@
 """The rig's digital twin on loopback: fake Net F/T box, EGM controller and RWS server on MuJoCo.
 
-Serves the addresses of a rig config (``configs/real/twin.yaml``) so that the real env
+Serves the addresses of a rig config (the shipped ``twin`` preset) so that the real env
 runs unchanged against it, in another shell or another program::
 
-    python scripts/twin.py --config configs/real/twin.yaml
+    python scripts/twin.py --config twin
     python scripts/twin.py --fault egm_loss=0.05 --fault rdt_status=0x20000 --duration 60
 
 Faults can also be changed while it runs: ``POST /twin/faults`` on the RWS port with
@@ -73,7 +73,7 @@ def _demo(twin: Twin, agent_name: str, episodes: int) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--config", default="twin", help="rig name under configs/real or a YAML path")
+    parser.add_argument("--config", default="twin", help="rig preset name or a YAML path")
     parser.add_argument("--fault", action="append", default=[], metavar="NAME=VALUE",
                         help="a twin fault, e.g. egm_loss=0.05, rdt_silence=true (repeatable)")
     parser.add_argument("--duration", type=float, default=None, help="s to run (default: until Ctrl-C)")

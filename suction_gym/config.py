@@ -1,4 +1,10 @@
-"""YAML configs loaded into frozen dataclasses that refuse unknown keys by name."""
+"""YAML configs loaded into frozen dataclasses that refuse unknown keys by name, and the shipped presets.
+
+Presets (task presets, agent defaults, the loopback twin's rig) are package data, found
+through :mod:`importlib.resources` as Gymnasium finds its assets, so that they are there
+after a plain (non-editable) ``pip install``. A preset YAML holds only what differs from
+its dataclass's defaults.
+"""
 
 from __future__ import annotations
 
@@ -6,15 +12,16 @@ import dataclasses
 import types
 import typing
 from collections.abc import Mapping
+from importlib.resources import files
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import TYPE_CHECKING, Any, TypeVar
 
 import yaml
 
-T = TypeVar("T")
+if TYPE_CHECKING:
+    from importlib.resources.abc import Traversable
 
-#: The repository's ``configs/`` folder (present in a source checkout).
-CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs"
+T = TypeVar("T")
 
 
 class ConfigError(ValueError):
@@ -79,9 +86,36 @@ def from_dict(cls: type[T], data: Mapping[str, Any] | None, where: str = "config
     return cls(**kwargs)
 
 
-def load_yaml(path: str | Path) -> dict[str, Any]:
-    """Read a YAML mapping, with an error that names the file when it is not one."""
-    path = Path(path)
+def preset_folder(package: str, folder: str) -> Traversable:
+    """The folder of presets ``folder`` (``"presets/tasks"``) shipped inside ``package``."""
+    return files(package).joinpath(folder)
+
+
+def preset_names(package: str, folder: str) -> list[str]:
+    """Names (file stems) of the YAML presets in ``package``'s ``folder``."""
+    root = preset_folder(package, folder)
+    if not root.is_dir():
+        return []
+    return sorted(entry.name[: -len(".yaml")] for entry in root.iterdir() if entry.name.endswith(".yaml"))
+
+
+def find_preset(package: str, folder: str, name: str, kind: str) -> Traversable:
+    """The preset file ``name`` in ``package``'s ``folder``; an error listing the presets if there is none."""
+    entry = preset_folder(package, folder).joinpath(f"{name}.yaml")
+    if not entry.is_file():
+        raise ConfigError(f"unknown {kind} {name!r}; available presets: {preset_names(package, folder)}")
+    return entry
+
+
+def is_yaml_path(source: str | Path) -> bool:
+    """Whether ``source`` names a YAML file (by its suffix) rather than a preset."""
+    return Path(source).suffix in (".yaml", ".yml")
+
+
+def load_yaml(path: str | Path | Traversable) -> dict[str, Any]:
+    """Read a YAML mapping (a file path or a packaged preset), with an error naming the file when it is not one."""
+    if isinstance(path, str):
+        path = Path(path)
     try:
         data = yaml.safe_load(path.read_text())
     except (OSError, yaml.YAMLError) as error:

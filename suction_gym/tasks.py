@@ -1,4 +1,4 @@
-"""Task presets (YAML under ``configs/tasks``) and the nominal task an agent may know.
+"""Task presets (YAML shipped in ``suction_gym/presets/tasks``) and the nominal task an agent may know.
 
 A preset is a :class:`TaskConfig`: the block, the cup, the seal, the sensor, the control
 timing, the reference, the reward weights and the failure limits, each a frozen
@@ -20,11 +20,12 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from suction_gym.config import CONFIG_DIR, ConfigError, from_dict, load_yaml
+from suction_gym.config import find_preset, from_dict, is_yaml_path, load_yaml, preset_names
 from suction_gym.sim.cup_kinematics import CUP_NEUTRAL_LENGTH
 from suction_gym.sim.seal import SealLimits, ring_seal_limits
 
-TASK_DIR = CONFIG_DIR / "tasks"
+#: Where the task presets are shipped: ``suction_gym/presets/tasks/*.yaml`` (package data).
+TASK_PRESETS = ("suction_gym", "presets/tasks")
 
 
 @dataclass(frozen=True)
@@ -175,20 +176,19 @@ class TaskConfig:
 
 
 def available_tasks() -> list[str]:
-    """Names of the task presets under ``configs/tasks``."""
-    return sorted(p.stem for p in TASK_DIR.glob("*.yaml"))
+    """Names of the shipped task presets."""
+    return preset_names(*TASK_PRESETS)
 
 
 def load_task_config(task: str | Path | TaskConfig) -> TaskConfig:
-    """A preset by name (``"light"``, ``"heavy"``), by YAML path, or as given."""
+    """A preset by name (``"light"``, ``"heavy"``), by YAML path, or as given.
+
+    A YAML (preset or file) holds what differs from :class:`TaskConfig`'s defaults.
+    """
     if isinstance(task, TaskConfig):
         return task
-    path = Path(task)
-    if path.suffix not in (".yaml", ".yml"):
-        path = TASK_DIR / f"{task}.yaml"
-        if not path.is_file():
-            raise ConfigError(f"unknown task {task!r}; available presets: {available_tasks()}")
-    return from_dict(TaskConfig, load_yaml(path), where=str(path))
+    source = Path(task) if is_yaml_path(task) else find_preset(*TASK_PRESETS, str(task), "task")
+    return from_dict(TaskConfig, load_yaml(source), where=str(source))
 
 
 @dataclass(frozen=True)

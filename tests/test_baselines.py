@@ -20,12 +20,12 @@ from agents.qp.agent import QPAgent
 from agents.qp.controller import octagon_directions
 from agents.qp.kinematics import BlockTiltKinematics, rotvec_to_matrix
 from agents.registry import make_agent
-from suction_gym.config import CONFIG_DIR, ConfigError
+from suction_gym.config import ConfigError
 from suction_gym.spaces import OBS_SLICES
 from suction_gym.tasks import load_task_config, make_task
 
 ENV_ID = "suction_gym/BlockTilt-v0"
-POINT_FINGER_CONFIG = CONFIG_DIR / "agents" / "qp_point_finger.yaml"
+POINT_FINGER_CONFIG = "qp_point_finger"  # the shipped agent preset
 QUIET = {"ft_noise_std": [0.0, 0.0]}
 
 

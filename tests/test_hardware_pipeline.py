@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -141,6 +142,8 @@ def test_rig_configs_load_and_refuse_unknown_keys() -> None:
     for name in available_rigs():
         rig = load_rig_config(name)
         assert rig.name == name
+    template = Path(__file__).resolve().parent.parent / "configs" / "real" / "irb120.yaml"
+    assert load_rig_config(template).name == "irb120"
     with pytest.raises(ConfigError, match="unknown key"):
         load_rig_config("twin", {"safety": {"workspace_mni": [0, 0, 0]}})
     with pytest.raises(ConfigError, match="unknown rig"):

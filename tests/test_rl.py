@@ -22,9 +22,10 @@ from agents.rl.policy_agent import PolicyAgent, load_policy_agent
 from agents.rl.residual import ResidualWrapper, make_base_agent
 from agents.rl.train import build_model, load_train_config, train, train_config_from_dict
 from agents.scripted import ScriptedTiltAgent
-from suction_gym.config import CONFIG_DIR, ConfigError
+from suction_gym.config import ConfigError
 
 ENV_ID = "suction_gym/BlockTilt-v0"
+TRAIN_CONFIGS = Path(__file__).resolve().parent.parent / "configs" / "train"
 RANGES = {"table_z_offset": [-0.003, 0.003], "cup_stiffness_scale": [0.5, 1.5], "mass_scale": [1.0, 10.0],
           "friction": [0.5, 1.0], "ft_bias": [[-0.3] * 3 + [-0.005] * 3, [0.3] * 3 + [0.005] * 3]}
 th.set_num_threads(1)
@@ -259,7 +260,7 @@ def test_training_is_deterministic_and_resumes(tmp_path: Path) -> None:
 # ---------------------------------------------------------------------- configs
 @pytest.mark.parametrize("name", ["sac", "ppo", "residual_sac"])
 def test_shipped_configs_load(name: str) -> None:
-    config = load_train_config(CONFIG_DIR / "train" / f"{name}.yaml")
+    config = load_train_config(TRAIN_CONFIGS / f"{name}.yaml")
     assert config.env.randomize["cup_stiffness_scale"] == [0.5, 1.5]
     if name == "residual_sac":
         assert config.residual is not None and config.residual.base == "qp"

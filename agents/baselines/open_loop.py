@@ -42,18 +42,18 @@ import scipy.sparse as sp
 from numpy.typing import NDArray
 
 from agents.qp.agent import CalibrationSource, calibration_dataset, split_calibration, task_preset
-from agents.qp.config import QPAgentConfig, load_agent_config
+from agents.qp.config import QPAgentConfig, agent_preset, load_agent_config
 from agents.qp.controller import octagon_directions
 from agents.qp.cup_model import LocallyLinearCupModel
 from agents.qp.kinematics import BlockTiltKinematics, quat_to_matrix, rotvec_to_matrix, wrist_twist
 from suction_gym.calibration.dataset import CalibrationDataset
-from suction_gym.config import CONFIG_DIR, ConfigError, from_dict, load_yaml, merge
+from suction_gym.config import ConfigError, from_dict, is_yaml_path, load_yaml, merge
 from suction_gym.tasks import Task
 
 Array = NDArray[np.float64]
 
-#: The default config file.
-DEFAULT_CONFIG_PATH = CONFIG_DIR / "agents" / "open_loop.yaml"
+#: The default preset (``agents/presets/open_loop.yaml``).
+DEFAULT_PRESET = "open_loop"
 
 
 @dataclass(frozen=True)
@@ -62,7 +62,7 @@ class OpenLoopConfig:
 
     Attributes:
         qp_config: the QP agent's config file whose calibration and cup model the
-            planner uses (None: ``configs/agents/qp.yaml``).
+            planner uses, a YAML path or an agent preset name (None: the ``qp`` preset).
         calibration: overrides of that config's ``calibration`` section (e.g. progress).
         edge_friction: the edge cones' coefficient (eq. 9); None: the task's.
         normal_force / late_normal_force / late_angle_deg: eq. 10's threshold per edge
@@ -103,18 +103,20 @@ class OpenLoopConfig:
 
 def load_open_loop_config(source: str | Path | OpenLoopConfig | dict[str, Any] | None = None,
                           **overrides: Any) -> OpenLoopConfig:
-    """The config from a YAML path, a mapping or ``configs/agents/open_loop.yaml``, with ``overrides``."""
+    """The config from a YAML path, a preset name, a mapping or the ``open_loop`` preset, with ``overrides``.
+
+    A YAML (preset or file) holds what differs from :class:`OpenLoopConfig`'s defaults.
+    """
     if isinstance(source, OpenLoopConfig) and not overrides:
         return source
     if isinstance(source, OpenLoopConfig):
         raise ConfigError("overrides need a YAML path or mapping, not a built OpenLoopConfig")
-    if source is None:
-        data = load_yaml(DEFAULT_CONFIG_PATH) if DEFAULT_CONFIG_PATH.is_file() else {}
-        where = str(DEFAULT_CONFIG_PATH)
-    elif isinstance(source, dict):
+    if isinstance(source, dict):
         data, where = dict(source), "open loop config"
     else:
-        data, where = load_yaml(source), str(source)
+        path = Path(source) if source is not None and is_yaml_path(source) else agent_preset(
+            DEFAULT_PRESET if source is None else str(source))
+        data, where = load_yaml(path), str(path)
     return from_dict(OpenLoopConfig, merge(data, overrides), where=where)
 
 
@@ -267,8 +269,8 @@ class OpenLoopAgent:
     """Plans offline at ``reset`` and replays the wrist poses open loop (see the module docstring).
 
     Args:
-        config: an :class:`OpenLoopConfig`, a YAML path or mapping, or None for
-            ``configs/agents/open_loop.yaml``.
+        config: an :class:`OpenLoopConfig`, a YAML path, a preset name or a mapping, or None
+            for the ``open_loop`` preset (``agents/presets/open_loop.yaml``).
         calibration: the cup's calibration data: a
             :class:`~suction_gym.calibration.dataset.CalibrationDataset` or its file; or a
             mapping, taken as the config's ``calibration`` overrides; None: the QP agent

@@ -13,7 +13,7 @@ is counted.
 One :meth:`QPAgent.act` serves both effectors; what differs is an :class:`~agents.qp.effector.EffectorQP`
 strategy: :class:`SuctionCupQP` (the cup model, the seal's bounds) or, with a point
 finger on the wrist (``task.effector == "point_finger"``, config
-``configs/agents/qp_point_finger.yaml``), :class:`~agents.qp.point_finger.PointFingerQP`
+``agents/presets/qp_point_finger.yaml``), :class:`~agents.qp.point_finger.PointFingerQP`
 (the finger's contact geometry and unilateral contact instead of the seal; no cup
 model, no calibration).
 """
@@ -38,7 +38,7 @@ from agents.qp.local_model import linearise
 from agents.qp.point_finger import PointFingerQP
 from suction_gym.calibration import calibration_for_task
 from suction_gym.calibration.dataset import CalibrationDataset
-from suction_gym.config import CONFIG_DIR, ConfigError
+from suction_gym.config import ConfigError
 from suction_gym.spaces import OBS_SLICES
 from suction_gym.tasks import Task, available_tasks
 
@@ -133,8 +133,8 @@ class QPAgent:
     """The paper's estimation-control agent (see the module docstring).
 
     Args:
-        config: a :class:`QPAgentConfig`, a YAML path or mapping, or None for
-            ``configs/agents/qp.yaml``.
+        config: a :class:`QPAgentConfig`, a YAML path, a preset name (a string without a
+            YAML suffix) or a mapping, or None for the ``qp`` preset (``agents/presets/qp.yaml``).
         calibration: the cup's calibration data: a
             :class:`~suction_gym.calibration.dataset.CalibrationDataset` or its file
             (``.npz``); or a mapping, taken as overrides of the config's ``calibration``
@@ -263,15 +263,15 @@ class QPAgent:
 
 
 def make_agent(model: str | None = None, **kwargs: Any) -> QPAgent:
-    """Registry factory ``qp``: ``model`` is an optional agent config YAML (``configs/agents/qp.yaml``)."""
+    """Registry factory ``qp``: ``model`` is an optional agent config YAML or preset (default: the ``qp`` preset)."""
     return QPAgent(model, **kwargs)
 
 
 def make_point_finger_agent(model: str | None = None, **kwargs: Any) -> QPAgent:
-    """Registry factory ``qp_point_finger``: ``configs/agents/qp_point_finger.yaml`` unless ``model`` names another."""
-    return QPAgent(model or CONFIG_DIR / "agents" / "qp_point_finger.yaml", **kwargs)
+    """Registry factory ``qp_point_finger``: the ``qp_point_finger`` preset unless ``model`` names another."""
+    return QPAgent(model or "qp_point_finger", **kwargs)
 
 
 def make_keep_orientation_agent(model: str | None = None, **kwargs: Any) -> QPAgent:
     """Registry factory ``qp_keep_orientation``: a strong C_rot towards the start (large cup bends)."""
-    return QPAgent(model or CONFIG_DIR / "agents" / "qp_keep_orientation.yaml", **kwargs)
+    return QPAgent(model or "qp_keep_orientation", **kwargs)

@@ -1,15 +1,20 @@
-"""The QP agent's configuration (``configs/agents/qp.yaml``), frozen and strict."""
+"""The QP agent's configuration, frozen and strict; its presets ship in ``agents/presets`` (``qp.yaml``...)."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from suction_gym.config import CONFIG_DIR, ConfigError, from_dict, load_yaml, merge
+from suction_gym.config import ConfigError, find_preset, from_dict, is_yaml_path, load_yaml, merge, preset_names
 
-#: The default config file.
-DEFAULT_CONFIG_PATH = CONFIG_DIR / "agents" / "qp.yaml"
+if TYPE_CHECKING:
+    from importlib.resources.abc import Traversable
+
+#: Where the agent presets are shipped: ``agents/presets/*.yaml`` (package data).
+AGENT_PRESETS = ("agents", "presets")
+#: The QP agent's default preset.
+DEFAULT_PRESET = "qp"
 #: Backends: the fast path, and cvxpy solvers through ``prob.solve``.
 BACKENDS = ("daqp", "clarabel", "cvxopt", "osqp")
 
@@ -225,18 +230,30 @@ class QPAgentConfig:
             raise ConfigError(f"controller.velocity_bound_fraction must lie in (0, 1], got {c.velocity_bound_fraction}")
 
 
+def available_agent_presets() -> list[str]:
+    """Names of the shipped agent presets (``agents/presets/*.yaml``)."""
+    return preset_names(*AGENT_PRESETS)
+
+
+def agent_preset(name: str) -> Traversable:
+    """The shipped agent preset ``name`` (``"qp"``, ``"qp_point_finger"``...); an error listing them if unknown."""
+    return find_preset(*AGENT_PRESETS, name, "agent preset")
+
+
 def load_agent_config(source: str | Path | QPAgentConfig | dict[str, Any] | None = None,
                       **overrides: Any) -> QPAgentConfig:
-    """The config from a YAML path, a mapping or the default file, with nested ``overrides``."""
+    """The config from a YAML path, a preset name, a mapping or the ``qp`` preset, with nested ``overrides``.
+
+    A YAML (preset or file) holds what differs from :class:`QPAgentConfig`'s defaults.
+    """
     if isinstance(source, QPAgentConfig) and not overrides:
         return source
     if isinstance(source, QPAgentConfig):
         raise ConfigError("overrides need a YAML path or mapping, not a built QPAgentConfig")
-    if source is None:
-        data = load_yaml(DEFAULT_CONFIG_PATH) if DEFAULT_CONFIG_PATH.is_file() else {}
-        where = str(DEFAULT_CONFIG_PATH)
-    elif isinstance(source, dict):
+    if isinstance(source, dict):
         data, where = dict(source), "qp agent config"
     else:
-        data, where = load_yaml(source), str(source)
+        path = Path(source) if source is not None and is_yaml_path(source) else agent_preset(
+            DEFAULT_PRESET if source is None else str(source))
+        data, where = load_yaml(path), str(path)
     return from_dict(QPAgentConfig, merge(data, overrides), where=where)

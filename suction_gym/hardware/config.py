@@ -1,4 +1,7 @@
-"""Rig configs (``configs/real/*.yaml``): frozen dataclasses that refuse unknown keys by name.
+"""Rig configs: frozen dataclasses that refuse unknown keys by name.
+
+The ``twin`` preset ships in ``suction_gym/presets/real``; ``configs/real/irb120.yaml`` is
+the template a user copies for a physical rig.
 
 A :class:`RigConfig` says where the controller and the F/T box are and how to talk to
 them, how the wrench is compensated, the safety limits, how an episode starts and
@@ -11,16 +14,20 @@ from __future__ import annotations
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from suction_gym.config import CONFIG_DIR, ConfigError, from_dict, load_yaml, merge
+from suction_gym.config import ConfigError, find_preset, from_dict, is_yaml_path, load_yaml, merge, preset_names
 from suction_gym.hardware.egm import EgmConfig
 from suction_gym.hardware.netft import RDT_PORT, NetFTCalibration
 from suction_gym.hardware.rws import RwsConfig
 from suction_gym.hardware.safety import SafetyConfig
 from suction_gym.hardware.wrench_pipeline import WrenchConfig
 
-RIG_DIR = CONFIG_DIR / "real"
+if TYPE_CHECKING:
+    from importlib.resources.abc import Traversable
+
+#: Where the rig presets are shipped: ``suction_gym/presets/real/*.yaml`` (package data).
+RIG_PRESETS = ("suction_gym", "presets/real")
 
 
 @dataclass(frozen=True)
@@ -154,18 +161,13 @@ class RigConfig:
 
 
 def available_rigs() -> list[str]:
-    """Names of the rig configs under ``configs/real``."""
-    return sorted(p.stem for p in RIG_DIR.glob("*.yaml"))
+    """Names of the shipped rig presets."""
+    return preset_names(*RIG_PRESETS)
 
 
-def rig_path(config: str | Path) -> Path:
-    """A rig name (``twin``) or a YAML path to the YAML path."""
-    path = Path(config)
-    if path.suffix not in (".yaml", ".yml"):
-        path = RIG_DIR / f"{config}.yaml"
-        if not path.is_file():
-            raise ConfigError(f"unknown rig {str(config)!r}; available: {available_rigs()}")
-    return path
+def rig_path(config: str | Path) -> Path | Traversable:
+    """A rig preset name (``twin``) or a YAML path to the file to read (a path or a packaged preset)."""
+    return Path(config) if is_yaml_path(config) else find_preset(*RIG_PRESETS, str(config), "rig")
 
 
 def load_rig_config(config: str | Path | RigConfig | Mapping[str, Any],

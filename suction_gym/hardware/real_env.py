@@ -57,7 +57,7 @@ class BlockTiltRealEnv(gym.Env):
     :mod:`~suction_gym.hardware.netft` (RDT stream), :mod:`~suction_gym.hardware.rws`
     (controller state, RAPID, vacuum), :mod:`~suction_gym.hardware.wrench_pipeline`
     (sensor to tool frame, tool weight, bias, averaging) and
-    :mod:`~suction_gym.hardware.safety`. ``configs/real/twin.yaml`` runs it against the
+    :mod:`~suction_gym.hardware.safety`. The ``twin`` rig preset runs it against the
     loopback digital twin (``scripts/twin.py``).
 
     ## Action Space
@@ -100,7 +100,7 @@ class BlockTiltRealEnv(gym.Env):
 
     | Parameter          | Default | Description                                                  |
     |--------------------|---------|--------------------------------------------------------------|
-    | `config`           | "twin"  | rig name under `configs/real`, YAML path, mapping, RigConfig |
+    | `config`           | "twin"  | rig preset name, YAML path, mapping, RigConfig               |
     | `task`, `finger_offset`, `tilt_direction`, `target_angle_deg`, `max_episode_steps` | rig's | as in the sim |
     | `angle_estimator`  | None    | `f(obs) -> angle (rad) or None`, e.g. an agent's estimator   |
     | `dry_run`          | rig's   | connect and observe, never move or switch anything           |

@@ -3,25 +3,12 @@
 # and bends past 40 deg. Run it on the heavy block (scripts/evaluate.py --suite paper): past its
 # balance angle the bent cup's restoring torque holds it. Loaded into agents.qp.config.QPAgentConfig;
 # keys not given take the dataclass defaults.
-backend: daqp
-fallback: clarabel
 calibration:
-  n_samples: 2000
-  seed: 0
-  progress: true
   rig:
     max_bend_deg: 60.0   # calibrate the large bends this scenario visits (the default rig stops near 19 deg)
     move_time: 0.3       # s per rig move: a fast large bend breaks the seal through the cup's damping
-model:
-  method: llr
-estimator:
-  slope: stiffness
-  linearise_at: predicted
 controller:
-  friction: 1.0
-  normal_force: 4.0
-  late_normal_force: 1.5
-  late_angle_deg: 40.0
+  friction: 1.0          # the paper's controller value (eq. 9)
   rotation_weight: 30.0  # eq. 15's Q_w: a hundred times the default...
   rotation_follow: 0.0   # ...the expected w_r follows none of the block's rotation...
   rotation_gain: 0.5     # ...and undoes half of the wrist's turn from its start per step

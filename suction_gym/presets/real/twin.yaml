@@ -2,8 +2,8 @@
 # an IRB 120 on RobotWare 6 (EGM + RWS), an ATI mini-40 on a Net F/T box, a vacuum
 # valve on a digital output. The same file configures the real env's drivers (every
 # section but `twin`) and the twin (`twin`). SI units unless a key says otherwise.
-#   python scripts/twin.py --config configs/real/twin.yaml      # in one shell
-#   gymnasium.make("suction_gym/BlockTiltReal-v0", config="configs/real/twin.yaml")
+#   python scripts/twin.py --config twin      # in one shell
+#   gymnasium.make("suction_gym/BlockTiltReal-v0", config="twin")
 name: twin
 task: light
 tilt_direction: cw
