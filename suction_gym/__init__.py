@@ -6,11 +6,17 @@
 
 from __future__ import annotations
 
-from gymnasium.envs.registration import register, registry
+from suction_gym.rendering import select_gl_backend
 
-from suction_gym.perturbations import Perturbation
-from suction_gym.spaces import OBS_SLICES
-from suction_gym.tasks import Task, TaskConfig
+# Before anything imports MuJoCo, which reads MUJOCO_GL once: on a machine without a display,
+# EGL or else OSMesa (suction_gym/rendering.py); a MUJOCO_GL that is set is kept.
+select_gl_backend()
+
+from gymnasium.envs.registration import register, registry  # noqa: E402
+
+from suction_gym.perturbations import Perturbation  # noqa: E402
+from suction_gym.spaces import OBS_SLICES  # noqa: E402
+from suction_gym.tasks import Task, TaskConfig  # noqa: E402
 
 __version__ = "0.1.0"
 __all__ = ["OBS_SLICES", "Perturbation", "Task", "TaskConfig"]

@@ -14,6 +14,7 @@ from numpy.typing import NDArray
 
 from suction_gym.config import ConfigError
 from suction_gym.perturbations import Perturbation, make_perturbation, sample_perturbation, validate_ranges
+from suction_gym.rendering import check_render_mode
 from suction_gym.sim.cup_law import CupLaw
 from suction_gym.sim.model_builder import SceneIds, build_spec
 from suction_gym.sim.seal import ring_seal_limits
@@ -170,6 +171,7 @@ class BlockTiltEnv(MujocoEnv):
             raise ConfigError(f"max_episode_steps must be positive, got {max_episode_steps}")
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']}, got {render_mode!r}")
+        check_render_mode(render_mode)  # a display for "human", else EGL/OSMesa chosen before the renderer loads
         self.cup_law = cup_law or CupLaw.default()
         self._spec = build_spec(self.config, self.task, self.cup_law)
         control = self.config.control
