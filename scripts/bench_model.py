@@ -31,13 +31,14 @@ import numpy as np
 
 from agents.qp.cup_model import LocallyLinearCupModel
 from suction_gym.calibration.dataset import CalibrationDataset, synthetic_dataset
-from suction_gym.calibration.real_data import default_real_data_path
+from suction_gym.calibration.real_data import default_real_data_path, real_data_missing_message
 
 
 def bench_dataset(n: int, seed: int) -> CalibrationDataset:
     """The real data set resampled to n samples, or the synthetic law when it is absent."""
     path = default_real_data_path()
     if path is None:
+        print(f"{real_data_missing_message()}; timing on the synthetic law instead")
         return synthetic_dataset(n=n, seed=seed)
     real = CalibrationDataset.from_real_file(path)
     rng = np.random.default_rng(seed)

@@ -33,7 +33,7 @@ import cvxpy as cp
 import numpy as np
 from numpy.typing import NDArray
 
-from suction_gym.calibration.real_data import default_real_data_path, load_real_calibration
+from suction_gym.calibration.real_data import default_real_data_path, load_real_calibration, real_data_missing_message
 from suction_gym.sim.cup_kinematics import (
     CUP_NEUTRAL_LENGTH,
     displacement_to_joints,
@@ -304,7 +304,7 @@ def main(argv: list[str] | None = None) -> int:
 
     path = args.data or default_real_data_path()
     if path is None:
-        print("no real calibration file found; pass --data or set SUCTION_GYM_REAL_CUP_DATA", file=sys.stderr)
+        print(f"{real_data_missing_message()}; or pass --data FILE", file=sys.stderr)
         return 1
     X, W = load_real_calibration(path)
     q = displacement_to_joints(X, CUP_NEUTRAL_LENGTH)

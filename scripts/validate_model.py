@@ -16,7 +16,7 @@ raw fitted slope: what the QPs lose by the symmetric-PSD constraint.
 Examples::
 
     python scripts/validate_model.py --real
-    python scripts/validate_model.py --data /work/shared/data/real_cup_calibration.json
+    python scripts/validate_model.py --data path/to/real_cup_calibration.json
     python scripts/validate_model.py --data rig_run.npz --holdout 0.2 --seed 3
     python scripts/validate_model.py --synthetic --n 2000
 """
@@ -32,7 +32,7 @@ from numpy.typing import NDArray
 
 from agents.qp.cup_model import CHARACTERISTIC_W, CHARACTERISTIC_X, LocallyLinearCupModel, axis_scales
 from suction_gym.calibration.dataset import CalibrationDataset, synthetic_dataset
-from suction_gym.calibration.real_data import default_real_data_path
+from suction_gym.calibration.real_data import default_real_data_path, real_data_missing_message
 
 #: (label, constructor options) of the compared configurations; global first (baseline).
 CONFIGS: tuple[tuple[str, dict], ...] = (
@@ -91,7 +91,7 @@ def load_dataset(args: argparse.Namespace) -> CalibrationDataset:
     if args.real or path is None:
         path = default_real_data_path()
         if path is None:
-            sys.exit("no real calibration file on this machine; pass --data FILE or --synthetic")
+            sys.exit(f"{real_data_missing_message()}; or pass --data FILE or --synthetic")
     path = Path(path)
     if path.suffix.lower() == ".json":
         return CalibrationDataset.from_real_file(path)

@@ -6,6 +6,10 @@ stores three arrays row-major as ``[dimension][sample]``: ``ref_cartesians``
 frame), ``ref_contact_wrenches`` (Fx, Fy, Fz in N and Tx, Ty, Tz in N·mm, in the
 contact frame) and ``ref_wrenches`` (the same wrench at the rigid end, tool frame).
 It carries no licence, so it is read from where it lies and never copied here.
+
+Where it lies: ``$SUCTION_GYM_REAL_CUP_DATA`` if set (a set variable that names no file
+is an error naming the path, never silently passed over); otherwise, in a source
+checkout, ``../shared/data/real_cup_calibration.json`` beside the checkout. Nowhere else.
 """
 
 from __future__ import annotations
@@ -20,26 +24,58 @@ from scipy.spatial.transform import Rotation
 
 #: Environment variable that points at the real calibration file.
 REAL_DATA_ENV_VAR = "SUCTION_GYM_REAL_CUP_DATA"
+#: The one other place looked at: beside a source checkout (the repository's parent folder).
+REAL_DATA_BESIDE_CHECKOUT = Path("..") / "shared" / "data" / "real_cup_calibration.json"
+
+
+class RealDataNotFoundError(FileNotFoundError):
+    """The real calibration file is not where it is looked up; the message says where that is."""
 
 _REQUIRED_KEYS = {"ref_cartesians": 7, "ref_contact_wrenches": 6}
+
+
+def _checkout_root() -> Path | None:
+    """The source checkout this package is imported from, or None for an installed package."""
+    root = Path(__file__).resolve().parents[2]
+    return root if (root / "pyproject.toml").is_file() and (root / "suction_gym").is_dir() else None
 
 
 def default_real_data_path() -> Path | None:
     """Where the real calibration file lies, or None when it is not on this machine.
 
-    Looks at ``$SUCTION_GYM_REAL_CUP_DATA``, then ``../shared/data`` beside the
-    repository, then ``/work/shared/data``.
+    ``$SUCTION_GYM_REAL_CUP_DATA`` when set: it must name a file, else
+    :class:`RealDataNotFoundError` names the path. Otherwise, in a source checkout,
+    ``../shared/data/real_cup_calibration.json`` beside the checkout if it is there.
     """
-    candidates = []
-    if os.environ.get(REAL_DATA_ENV_VAR):
-        candidates.append(Path(os.environ[REAL_DATA_ENV_VAR]))
-    repo = Path(__file__).resolve().parents[2]
-    candidates.append(repo.parent / "shared" / "data" / "real_cup_calibration.json")
-    candidates.append(Path("/work/shared/data/real_cup_calibration.json"))
-    for path in candidates:
-        if path.is_file():
-            return path
+    value = os.environ.get(REAL_DATA_ENV_VAR)
+    if value:
+        path = Path(value).expanduser()
+        if not path.is_file():
+            raise RealDataNotFoundError(
+                f"{REAL_DATA_ENV_VAR} is set to {value!r}, but {path.resolve()} is not a file; "
+                f"point it at real_cup_calibration.json or unset it")
+        return path
+    root = _checkout_root()
+    if root is not None and (root / REAL_DATA_BESIDE_CHECKOUT).is_file():
+        return (root / REAL_DATA_BESIDE_CHECKOUT).resolve()
     return None
+
+
+def real_data_missing_message() -> str:
+    """What to say when the real calibration file is not on this machine: where it is looked up."""
+    root = _checkout_root()
+    beside = (f", nor at {(root / REAL_DATA_BESIDE_CHECKOUT).resolve()} (../shared/data beside the checkout)"
+              if root is not None else "")
+    return (f"the real cup calibration file (real_cup_calibration.json) is not on this machine: "
+            f"{REAL_DATA_ENV_VAR} is not set{beside}; set {REAL_DATA_ENV_VAR} to the file (README, Data)")
+
+
+def require_real_data_path() -> Path:
+    """:func:`default_real_data_path`, or :class:`RealDataNotFoundError` saying where it was looked for."""
+    path = default_real_data_path()
+    if path is None:
+        raise RealDataNotFoundError(real_data_missing_message())
+    return path
 
 
 def load_real_calibration(path: str | os.PathLike[str]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
