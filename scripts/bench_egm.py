@@ -32,22 +32,21 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from suction_gym.hardware import egm_pb  # noqa: E402
-from suction_gym.hardware.egm import (  # noqa: E402
+from suction_gym.hardware.drivers import egm_pb  # noqa: E402
+from suction_gym.hardware.drivers.egm import (  # noqa: E402
     EGM_CYCLE,
     EgmClient,
     EgmConfig,
-    _set_realtime,
     encode_robot,
 )
+from suction_gym.hardware.drivers.netutil import enable_rx_timestamps, recv_timestamped, set_realtime  # noqa: E402
 from suction_gym.hardware.geometry import Pose  # noqa: E402
-from suction_gym.hardware.netutil import enable_rx_timestamps, recv_timestamped  # noqa: E402
-from suction_gym.hardware.safety import SafetyConfig  # noqa: E402
+from suction_gym.hardware.real.safety import SafetyConfig  # noqa: E402
 
 
 def _probe(address: tuple[str, int], cycles: int, priority: int | None, out: Any) -> None:
     """Play the controller: an EgmRobot every 4 ms, time each answer."""
-    _set_realtime(priority)
+    set_realtime(priority)
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.bind(("127.0.0.1", 0))
     sock.settimeout(EGM_CYCLE)
@@ -77,7 +76,7 @@ def _probe(address: tuple[str, int], cycles: int, priority: int | None, out: Any
 
 
 def _echo(ready: Any, stop: Any, priority: int | None) -> None:
-    _set_realtime(priority)
+    set_realtime(priority)
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.bind(("127.0.0.1", 0))
     sock.settimeout(0.05)
@@ -121,11 +120,10 @@ def _env_row(args: argparse.Namespace) -> tuple[str, dict[str, Any]]:
     """The twin in its own process, the real env and an agent here."""
     import gymnasium as gym
 
-    from suction_gym.hardware import register_real
+    import suction_gym  # noqa: F401  (registers the env)
     from suction_gym.hardware.config import load_rig_config
     from suction_gym.hardware.twin import free_udp_port, start_twin_process
 
-    register_real()
     port = free_udp_port()
     rig = load_rig_config(args.config, {"egm": {"port": port, "realtime_priority": args.priority},
                                         "netft": {"rdt_port": 0, "http_port": 0}, "rws": {"port": 0},

@@ -624,10 +624,8 @@ def make_real_env(args: argparse.Namespace, agent: Any) -> tuple[gym.Env, Any]:
     The block's angle in the real env's info comes from the agent's estimator when it has
     one (the QP agent's ``info["estimated_angle"]``): a real rig does not measure it.
     """
-    from suction_gym.hardware import register_real
     from suction_gym.hardware.config import load_rig_config
 
-    register_real()
     rig = load_rig_config(args.config)
     twin, overrides = None, None
     if args.twin:

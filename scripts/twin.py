@@ -42,9 +42,8 @@ def _parse_faults(pairs: list[str]) -> dict[str, Any]:
 def _demo(twin: Twin, agent_name: str, episodes: int) -> None:
     import gymnasium as gym
 
-    from suction_gym.hardware import register_real
+    import suction_gym  # noqa: F401  (registers the env)
 
-    register_real()
     if agent_name == "qp":
         from agents.qp.agent import QPAgent
 

@@ -29,5 +29,5 @@ if "suction_gym/BlockTilt-v0" not in registry:
 if "suction_gym/BlockTiltReal-v0" not in registry:
     register(
         id="suction_gym/BlockTiltReal-v0",
-        entry_point="suction_gym.hardware.real_env:BlockTiltRealEnv",
+        entry_point="suction_gym.hardware.real.env:BlockTiltRealEnv",
     )

@@ -17,10 +17,9 @@ import numpy as np
 import pytest
 
 from agents.scripted import ScriptedTiltAgent
-from suction_gym.hardware import REAL_ENV_ID, register_real
+from suction_gym.hardware import REAL_ENV_ID
 from suction_gym.hardware.twin import Twin, loopback_rig_config
 
-register_real()
 RIG = {"safety": {"egm_timeout": 0.15, "ft_timeout": 0.15}, "episode": {"sigint_handler": False}}
 
 

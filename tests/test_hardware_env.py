@@ -18,14 +18,13 @@ import numpy as np
 import pytest
 
 import suction_gym  # noqa: F401  (registers the simulated env)
-from suction_gym.hardware import REAL_ENV_ID, register_real
-from suction_gym.hardware.egm import decode_robot, decode_sensor
+from suction_gym.hardware import REAL_ENV_ID
+from suction_gym.hardware.drivers.egm import decode_robot, decode_sensor
+from suction_gym.hardware.drivers.netft import CMD_SET_SOFTWARE_BIAS, CMD_STOP, STATUS_SATURATION, parse_records
+from suction_gym.hardware.drivers.rws import RwsAuthError
 from suction_gym.hardware.log import EGM, RDT, RX, TX, read_calls, read_datagrams
-from suction_gym.hardware.netft import CMD_SET_SOFTWARE_BIAS, CMD_STOP, STATUS_SATURATION, parse_records
-from suction_gym.hardware.rws import RwsAuthError
 from suction_gym.hardware.twin import Twin, loopback_rig_config
 
-register_real()
 REPO = Path(__file__).resolve().parents[1]
 START_Z = 0.1107  # the light task's nominal wrist height
 # the twin runs in this process, so a pause here (a GC pass, a busy shared machine) pauses the "devices" too:
@@ -95,11 +94,11 @@ def _until(predicate, timeout: float = 2.0) -> bool:
 
 def _assert_shut_down(twin: Twin) -> None:
     """RDT stopped, RAPID stopped, vacuum off (twin.yaml's vacuum_on_close), EGM silent."""
-    assert _until(lambda: twin.rdt_commands and twin.rdt_commands[-1] == CMD_STOP)
-    assert not twin.streaming and not twin.rapid_running and not twin.vacuum_on
-    replies = twin.egm_replies
+    assert _until(lambda: twin.box.commands and twin.box.commands[-1] == CMD_STOP)
+    assert not twin.box.streaming and not twin.robot.rapid_running and not twin.vacuum_on
+    replies = twin.egm.replies
     time.sleep(0.1)
-    assert twin.egm_replies == replies
+    assert twin.egm.replies == replies
 
 
 # ---------------------------------------------------------------------- API
@@ -143,7 +142,7 @@ def test_reset_observes_what_the_twin_simulates(twin: Twin, fresh: gym.Env) -> N
 def test_nan_and_inf_actions_are_refused_before_anything_is_sent(twin: Twin, fresh: gym.Env) -> None:
     egm = fresh.unwrapped.egm
     motion = egm.status().motion_id
-    poses = len(twin.sensor_poses)
+    poses = len(twin.egm.sensor_poses)
     for bad in ([np.nan, 0, 0, 0, 0, 0], [0, 0, 0, np.inf, 0, 0], [0, 0, 0, 0, 0, -np.inf]):
         with pytest.raises(ValueError, match="finite"):
             fresh.step(np.array(bad))
@@ -151,17 +150,17 @@ def test_nan_and_inf_actions_are_refused_before_anything_is_sent(twin: Twin, fre
         fresh.step(np.zeros(5))
     time.sleep(0.03)
     assert egm.status().motion_id == motion
-    assert len({tuple(p.round(9)) for _, p, _ in list(twin.sensor_poses)[poses:]}) <= 1  # the set-point stayed
+    assert len({tuple(p.round(9)) for _, p, _ in list(twin.egm.sensor_poses)[poses:]}) <= 1  # the set-point stayed
     assert not fresh.step(np.zeros(6))[2]  # the env goes on
 
 
 def test_step_and_cycle_motion_limits(twin: Twin, fresh: gym.Env) -> None:
     before = fresh.unwrapped._cmd_p.copy()
-    first = len(twin.sensor_poses)
+    first = len(twin.egm.sensor_poses)
     _, _, terminated, _, info = fresh.step(np.array([1.0, -1.0, 0.0, 0.0, 0.0, 0.0]))  # 7.1 mm > 6 mm per step
     assert not terminated and info["step_clamped"]
     assert np.linalg.norm(info["commanded_position"] - before) == pytest.approx(0.006, abs=1e-9)
-    streamed = np.array([p for _, p, _ in list(twin.sensor_poses)[first:]])
+    streamed = np.array([p for _, p, _ in list(twin.egm.sensor_poses)[first:]])
     cycle = np.linalg.norm(np.diff(streamed, axis=0), axis=1)
     assert cycle.max() <= fresh.unwrapped.safety.max_cycle_translation + 1e-9  # 0.5 mm per 4 ms
     assert fresh.unwrapped.egm.status().rate_limited > 0
@@ -264,15 +263,15 @@ def test_wrench_limits_hold_or_retreat_then_end_the_episode(twin: Twin, fresh: g
 
 def test_bias_only_when_commanded(twin: Twin, fresh: gym.Env) -> None:
     pipeline = fresh.unwrapped.pipeline
-    biases = twin.rdt_commands.count(CMD_SET_SOFTWARE_BIAS)
+    biases = twin.box.commands.count(CMD_SET_SOFTWARE_BIAS)
     bias = pipeline.bias.copy()
     fresh.step(np.zeros(6))
     fresh.reset()
     fresh.reset(options={"bias": False})
-    assert twin.rdt_commands.count(CMD_SET_SOFTWARE_BIAS) == biases
+    assert twin.box.commands.count(CMD_SET_SOFTWARE_BIAS) == biases
     np.testing.assert_array_equal(pipeline.bias, bias)
     fresh.reset(options={"bias": True})
-    assert twin.rdt_commands.count(CMD_SET_SOFTWARE_BIAS) == biases + 1
+    assert twin.box.commands.count(CMD_SET_SOFTWARE_BIAS) == biases + 1
     with pytest.raises(ValueError, match="unknown"):
         fresh.reset(options={"bais": True})
 
@@ -335,14 +334,11 @@ def test_an_exception_inside_step_shuts_down_cleanly(own_twin: Twin) -> None:
 
 
 def test_sigint_shuts_down_cleanly(own_twin: Twin) -> None:
-    script = textwrap.dedent(f"""
+    script = textwrap.dedent("""
         import json, sys, time
-        sys.path.insert(0, {str(REPO)!r})
         import gymnasium as gym
         import numpy as np
-        from suction_gym.hardware import register_real
-        from suction_gym.hardware.config import load_rig_config
-        register_real()
+        import suction_gym  # noqa: F401  (registers the env)
         rig, overrides = json.loads(sys.argv[1]), json.loads(sys.argv[2])
         rig["episode"]["sigint_handler"] = True
         env = gym.make("suction_gym/BlockTiltReal-v0", config=rig, overrides=overrides)
@@ -351,11 +347,9 @@ def test_sigint_shuts_down_cleanly(own_twin: Twin) -> None:
         while True:
             env.step(np.zeros(6))
     """)
-    import dataclasses
+    from suction_gym.hardware.config import rig_to_dict
 
-    from suction_gym.hardware.config import _as_dict
-
-    rig = _as_dict(dataclasses.asdict(own_twin.rig))
+    rig = rig_to_dict(own_twin.rig)
     process = subprocess.Popen([sys.executable, "-c", script, json.dumps(rig), json.dumps(own_twin.rig_overrides())],
                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=REPO,
                                env={**os.environ, "PYTHONPATH": str(REPO)})
@@ -368,7 +362,7 @@ def test_sigint_shuts_down_cleanly(own_twin: Twin) -> None:
                 line = process.stdout.readline()
         assert "READY" in line, process.stderr.read() if process.poll() is not None else "no READY"
         time.sleep(0.2)
-        assert own_twin.streaming and own_twin.rapid_running
+        assert own_twin.box.streaming and own_twin.robot.rapid_running
         process.send_signal(signal.SIGINT)
         _, stderr = process.communicate(timeout=20)
     finally:
@@ -380,7 +374,7 @@ def test_sigint_shuts_down_cleanly(own_twin: Twin) -> None:
 
 def test_dry_run_observes_but_never_moves_or_switches(own_twin: Twin) -> None:
     own_twin.set_motors(True)
-    own_twin.rapid_running = True  # the operator started the EGM program by hand
+    own_twin.robot.rapid_running = True  # the operator started the EGM program by hand
     env = _make(own_twin, dry_run=True)
     try:
         obs, info = env.reset(seed=0)
@@ -393,8 +387,8 @@ def test_dry_run_observes_but_never_moves_or_switches(own_twin: Twin) -> None:
         np.testing.assert_allclose(obs[0:3], start, atol=1e-6)
     finally:
         env.close()
-    assert all(method == "GET" for method, _ in own_twin.rws_calls)  # no motors, RAPID or vacuum writes
-    assert own_twin.vacuum_on and own_twin.rapid_running
+    assert all(method == "GET" for method, _ in own_twin.rws.calls)  # no motors, RAPID or vacuum writes
+    assert own_twin.vacuum_on and own_twin.robot.rapid_running
 
 
 def test_authentication_failure_stops_the_reset_cleanly(own_twin: Twin) -> None:
@@ -418,7 +412,7 @@ def test_robotware7_rig_runs_over_https_with_basic_auth() -> None:
                 assert not env.step(np.array([0.2, 0.0, 0.0, 0.0, 0.0, 0.0]))[2]
         finally:
             env.close()
-        paths = {path.split("?")[0] for _, path in twin.rws_calls}
+        paths = {path.split("?")[0] for _, path in twin.rws.calls}
         assert {"/rw/panel/ctrl-state", "/rw/rapid/execution/start", "/rw/rapid/execution/stop",
                 "/rw/iosystem/signals/EtherCAT/DSQC1030/DO_VAC/set-value"} <= paths
         _assert_shut_down(twin)

@@ -13,16 +13,15 @@ import suction_gym  # noqa: F401  (registers the simulated env)
 from suction_gym.config import ConfigError
 from suction_gym.hardware.config import available_rigs, load_rig_config
 from suction_gym.hardware.geometry import Pose, quat_normalize, rotvec_to_quat
-from suction_gym.hardware.safety import (
+from suction_gym.hardware.real.safety import (
     SafetyConfig,
-    Watchdog,
     check_pose,
     limit_step,
     rate_limit,
     tilt_angle,
     wrench_level,
 )
-from suction_gym.hardware.wrench_pipeline import WrenchConfig, WrenchPipeline
+from suction_gym.hardware.real.wrench_pipeline import WrenchConfig, WrenchPipeline
 
 SENSOR_IN_TOOL = (0.001, -0.002, 0.004, *rotvec_to_quat([0.0, 0.0, math.radians(45)]).tolist())
 OFFSET = (0.35, -0.2, 0.5, 0.012, -0.008, 0.003)
@@ -122,17 +121,13 @@ def test_step_and_cycle_limits_scale_motion_down() -> None:
     assert limited and np.linalg.norm(p) == pytest.approx(0.001)
 
 
-def test_wrench_levels_and_watchdog() -> None:
+def test_wrench_levels() -> None:
     cfg = SafetyConfig(force_hold=10, torque_hold=1, force_retreat=20, torque_retreat=2)
     assert wrench_level(cfg, [1, 2, 3, 0.1, 0, 0]) is None
     assert wrench_level(cfg, [0, 0, -12, 0, 0, 0]) == "hold"
     assert wrench_level(cfg, [0, 0, 0, 0, 1.5, 0]) == "hold"
     assert wrench_level(cfg, [0, 0, 25, 0, 0, 0]) == "retreat"
     assert wrench_level(cfg, [np.nan] * 6) == "hold"
-    dog = Watchdog(0.1)
-    assert dog.expired(0.0)
-    dog.feed(1.0)
-    assert not dog.expired(1.05) and dog.expired(1.2)
     with pytest.raises(ValueError):
         SafetyConfig(force_hold=30, force_retreat=20)
 

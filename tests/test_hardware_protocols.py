@@ -12,27 +12,23 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from suction_gym.hardware import egm_pb
-from suction_gym.hardware.egm import (
+from suction_gym.hardware.drivers import egm_pb
+from suction_gym.hardware.drivers.egm import (
     EgmClient,
     EgmConfig,
-    _decode_robot_fast,
-    _Limits,
-    _rate_limit_fast,
-    _slerp_fast,
     decode_robot,
     decode_sensor,
     encode_robot,
     encode_sensor,
 )
-from suction_gym.hardware.geometry import Pose, quat_normalize, quat_slerp
-from suction_gym.hardware.log import EGM, RDT, RX, TX, DatagramLog, read_datagrams
-from suction_gym.hardware.netft import (
+from suction_gym.hardware.drivers.egm_cycle import PoseLimits
+from suction_gym.hardware.drivers.egm_cycle import rate_limit as rate_limit_scalar
+from suction_gym.hardware.drivers.egm_cycle import slerp as slerp_scalar
+from suction_gym.hardware.drivers.netft import (
     CMD_SET_SOFTWARE_BIAS,
     CMD_START_REALTIME,
     CMD_STOP,
     STATUS_SATURATION,
-    MalformedDatagram,
     NetFTCalibration,
     NetFTClient,
     NetFTError,
@@ -41,9 +37,11 @@ from suction_gym.hardware.netft import (
     pack_request,
     parse_records,
     parse_request,
-    sequence_delta,
 )
-from suction_gym.hardware.safety import SafetyConfig, check_pose, rate_limit
+from suction_gym.hardware.drivers.netutil import MalformedDatagram, sequence_delta
+from suction_gym.hardware.geometry import Pose, quat_normalize, quat_slerp
+from suction_gym.hardware.log import EGM, RDT, RX, TX, DatagramLog, read_datagrams
+from suction_gym.hardware.real.safety import SafetyConfig, check_pose, rate_limit
 
 FUZZ_SEED = 20240607
 FUZZ_CASES = 3000
@@ -184,17 +182,17 @@ def test_fuzz_egm_parsers_raise_only_malformed() -> None:
 def test_worker_scalar_math_agrees_with_the_safety_module() -> None:
     rng = np.random.default_rng(2)
     safety = SafetyConfig()
-    limits = _Limits(safety)
+    limits = PoseLimits(safety)
     for _ in range(300):
         p, q = _random_pose(rng)
         gp, gq = p + rng.normal(0, 0.002, 3), quat_normalize(q + rng.normal(0, 0.02, 4))
         a = rate_limit(safety, p, q, gp, gq)
-        b = _rate_limit_fast(tuple(p), tuple(q), tuple(gp), tuple(gq), safety.max_cycle_translation,
+        b = rate_limit_scalar(tuple(p), tuple(q), tuple(gp), tuple(gq), safety.max_cycle_translation,
                              safety.max_cycle_rotation)
         np.testing.assert_allclose(a[0], b[0], atol=1e-12)
         assert abs(abs(np.dot(a[1], b[1])) - 1) < 1e-12 and a[2] == b[2]
         s = rng.random()
-        assert abs(abs(np.dot(quat_slerp(q, gq, s), _slerp_fast(tuple(q), tuple(gq), s))) - 1) < 1e-12
+        assert abs(abs(np.dot(quat_slerp(q, gq, s), slerp_scalar(tuple(q), tuple(gq), s))) - 1) < 1e-12
         box_p = rng.uniform(-0.15, 0.3, 3)
         for measured in (False, True):
             assert limits.ok(tuple(box_p), tuple(q), measured) == (check_pose(safety, box_p, q, measured) is None)
@@ -329,4 +327,4 @@ def test_fast_decode_rejects_missing_required_fields() -> None:
     msg.header.seqno = 1
     msg.feedBack.cartesian.pos.x = 1.0  # no orientation
     with pytest.raises(MalformedDatagram):
-        _decode_robot_fast(msg.SerializePartialToString())
+        decode_robot(msg.SerializePartialToString())

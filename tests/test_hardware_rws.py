@@ -8,8 +8,8 @@ from pathlib import Path
 
 import pytest
 
+from suction_gym.hardware.drivers.rws import RwsAuthError, RwsClient, RwsConfig, RwsError
 from suction_gym.hardware.log import CallLog, read_calls
-from suction_gym.hardware.rws import RwsAuthError, RwsClient, RwsConfig, RwsError
 from suction_gym.hardware.twin import Twin, loopback_rig_config
 
 SIGNAL = "Local/DRV_1/DO_VACUUM"
@@ -40,7 +40,7 @@ def test_controller_rapid_and_vacuum_round_trip(twin: Twin, tmp_path: Path) -> N
     rws = _client(twin, tmp_path)
     try:
         twin.set_motors(False)
-        twin.rapid_running = False
+        twin.robot.rapid_running = False
         assert rws.controller_state() == "motoroff"
         assert rws.operation_mode() == "AUTO"
         with pytest.raises(RwsError, match="HTTP 400"):
@@ -49,7 +49,7 @@ def test_controller_rapid_and_vacuum_round_trip(twin: Twin, tmp_path: Path) -> N
         assert rws.controller_state() == "motoron"
         assert rws.rapid_state() == "stopped"
         rws.start_rapid()
-        assert rws.rapid_state() == "running" and twin.rapid_running
+        assert rws.rapid_state() == "running" and twin.robot.rapid_running
         rws.set_vacuum(True)  # written, then read back
         assert rws.vacuum() and twin.vacuum_on
         rws.write_signal(SIGNAL, 0)
@@ -70,10 +70,10 @@ def test_controller_rapid_and_vacuum_round_trip(twin: Twin, tmp_path: Path) -> N
 def test_session_cookie_spares_repeated_authentication(twin: Twin) -> None:
     rws = _client(twin)
     try:
-        before = len(twin._sessions)
+        before = len(twin.rws.sessions)
         for _ in range(5):
             rws.controller_state()
-        assert len(twin._sessions) - before <= 1  # one session for all calls
+        assert len(twin.rws.sessions) - before <= 1  # one session for all calls
     finally:
         rws.close()
 

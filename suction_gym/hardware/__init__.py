@@ -1,21 +1,20 @@
-"""Real-hardware drivers and env: ABB EGM and RWS, ATI Net F/T, wrench pipeline, safety, digital twin.
+"""The real rig and its loopback digital twin, in three rooms.
 
-Each driver speaks the device's own wire protocol (no ROS). :func:`register_real`
-registers ``suction_gym/BlockTiltReal-v0`` with Gymnasium; importing this package
-does not import the drivers, so ``suction_gym`` stays light.
+- :mod:`.drivers`: wire drivers (ABB EGM and RWS, ATI Net F/T) and their shared network
+  helpers; they know nothing of the task;
+- :mod:`.real`: ``suction_gym/BlockTiltReal-v0`` (:class:`~.real.env.BlockTiltRealEnv`),
+  its safety checks and its wrench pipeline;
+- :mod:`.twin`: the digital twin, one fake device per module (robot and scene, EGM
+  controller, Net F/T box, RWS server, faults), speaking the real protocols on loopback.
+
+Shared by all three: :mod:`.config` (the rig YAML, :class:`~.config.RealRigConfig`),
+:mod:`.geometry` (poses and quaternions) and :mod:`.log` (replay logs). ``import
+suction_gym`` registers the env; importing this package imports none of the drivers,
+so ``suction_gym`` stays light.
 """
 
 from __future__ import annotations
 
 REAL_ENV_ID = "suction_gym/BlockTiltReal-v0"
 
-
-def register_real() -> None:
-    """Register ``suction_gym/BlockTiltReal-v0`` (idempotent)."""
-    from gymnasium.envs.registration import register, registry
-
-    if REAL_ENV_ID not in registry:
-        register(id=REAL_ENV_ID, entry_point="suction_gym.hardware.real_env:BlockTiltRealEnv")
-
-
-__all__ = ["REAL_ENV_ID", "register_real"]
+__all__ = ["REAL_ENV_ID"]

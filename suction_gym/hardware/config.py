@@ -3,7 +3,7 @@
 The ``twin`` preset ships in ``suction_gym/presets/real``; ``configs/real/irb120.yaml`` is
 the template a user copies for a physical rig.
 
-A :class:`RigConfig` says where the controller and the F/T box are and how to talk to
+A :class:`RealRigConfig` says where the controller and the F/T box are and how to talk to
 them, how the wrench is compensated, the safety limits, how an episode starts and
 ends, and (for ``twin.yaml``) how the loopback digital twin behaves. Units are SI
 except where a key's name says otherwise (``*_deg``).
@@ -11,17 +11,17 @@ except where a key's name says otherwise (``*_deg``).
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Mapping
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from suction_gym.config import ConfigError, find_preset, from_dict, is_yaml_path, load_yaml, merge, preset_names
-from suction_gym.hardware.egm import EgmConfig
-from suction_gym.hardware.netft import RDT_PORT, NetFTCalibration
-from suction_gym.hardware.rws import RwsConfig
-from suction_gym.hardware.safety import SafetyConfig
-from suction_gym.hardware.wrench_pipeline import WrenchConfig
+from suction_gym.hardware.drivers.egm import EgmConfig
+from suction_gym.hardware.drivers.netft import RDT_PORT, NetFTCalibration
+from suction_gym.hardware.drivers.rws import RwsConfig
+from suction_gym.hardware.real.safety import SafetyConfig
+from suction_gym.hardware.real.wrench_pipeline import WrenchConfig
 
 if TYPE_CHECKING:
     from importlib.resources.abc import Traversable
@@ -30,7 +30,7 @@ if TYPE_CHECKING:
 RIG_PRESETS = ("suction_gym", "presets/real")
 
 
-@dataclass(frozen=True)
+@dataclasses.dataclass(frozen=True)
 class NetFTConfig:
     """The Net F/T box: RDT and HTTP addresses, and the calibration if not read from the box."""
 
@@ -53,7 +53,7 @@ class NetFTConfig:
         return NetFTCalibration(self.counts_per_force, self.counts_per_torque, self.force_unit, self.torque_unit)
 
 
-@dataclass(frozen=True)
+@dataclasses.dataclass(frozen=True)
 class EpisodeConfig:
     """How an episode starts and how the env shuts down.
 
@@ -85,7 +85,7 @@ class EpisodeConfig:
             raise ConfigError(f"episode.motion_fraction must lie in (0, 1], got {self.motion_fraction}")
 
 
-@dataclass(frozen=True)
+@dataclasses.dataclass(frozen=True)
 class TwinFaultConfig:
     """Faults the twin injects (all off by default); probabilities per datagram."""
 
@@ -106,7 +106,7 @@ class TwinFaultConfig:
     feedback_offset: tuple[float, ...] = (0.0, 0.0, 0.0)  # m added to the EGM feedback position (EGM frame)
 
 
-@dataclass(frozen=True)
+@dataclasses.dataclass(frozen=True)
 class TwinConfig:
     """The loopback digital twin (``scripts/twin.py``); ports None take the rig's."""
 
@@ -132,14 +132,14 @@ class TwinConfig:
     vacuum_on: bool = True
     realtime_priority: int | None = 10  # SCHED_FIFO of the twin's controller thread
     seed: int = 0
-    perturbation: dict[str, Any] = field(default_factory=dict)
+    perturbation: dict[str, Any] = dataclasses.field(default_factory=dict)
     tls_cert: str | None = None  # RW7: certificate and key (None: a self-signed pair is made)
     tls_key: str | None = None
-    faults: TwinFaultConfig = field(default_factory=TwinFaultConfig)
+    faults: TwinFaultConfig = dataclasses.field(default_factory=TwinFaultConfig)
 
 
-@dataclass(frozen=True)
-class RigConfig:
+@dataclasses.dataclass(frozen=True)
+class RealRigConfig:
     """A rig: task, drivers, wrench pipeline, safety, episode handling (and the twin's settings)."""
 
     name: str = "rig"
@@ -151,13 +151,13 @@ class RigConfig:
     dry_run: bool = False
     log_dir: str | None = None  # replay logs go to a time-stamped folder under it
     egm_from_task: tuple[float, ...] = (0.3, 0.0, 0.1, 1.0, 0.0, 0.0, 0.0)  # task frame in the EGM frame
-    egm: EgmConfig = field(default_factory=EgmConfig)
-    netft: NetFTConfig = field(default_factory=NetFTConfig)
-    rws: RwsConfig = field(default_factory=RwsConfig)
-    wrench: WrenchConfig = field(default_factory=WrenchConfig)
-    safety: SafetyConfig = field(default_factory=SafetyConfig)
-    episode: EpisodeConfig = field(default_factory=EpisodeConfig)
-    twin: TwinConfig = field(default_factory=TwinConfig)
+    egm: EgmConfig = dataclasses.field(default_factory=EgmConfig)
+    netft: NetFTConfig = dataclasses.field(default_factory=NetFTConfig)
+    rws: RwsConfig = dataclasses.field(default_factory=RwsConfig)
+    wrench: WrenchConfig = dataclasses.field(default_factory=WrenchConfig)
+    safety: SafetyConfig = dataclasses.field(default_factory=SafetyConfig)
+    episode: EpisodeConfig = dataclasses.field(default_factory=EpisodeConfig)
+    twin: TwinConfig = dataclasses.field(default_factory=TwinConfig)
 
 
 def available_rigs() -> list[str]:
@@ -170,15 +170,13 @@ def rig_path(config: str | Path) -> Path | Traversable:
     return Path(config) if is_yaml_path(config) else find_preset(*RIG_PRESETS, str(config), "rig")
 
 
-def load_rig_config(config: str | Path | RigConfig | Mapping[str, Any],
-                    overrides: Mapping[str, Any] | None = None) -> RigConfig:
+def load_rig_config(config: str | Path | RealRigConfig | Mapping[str, Any],
+                    overrides: Mapping[str, Any] | None = None) -> RealRigConfig:
     """A rig config by name, path, mapping or as given, with nested ``overrides`` merged in."""
-    if isinstance(config, RigConfig):
+    if isinstance(config, RealRigConfig):
         if not overrides:
             return config
-        import dataclasses
-
-        data: dict[str, Any] = _as_dict(dataclasses.asdict(config))
+        data: dict[str, Any] = rig_to_dict(config)
         where = f"rig {config.name}"
     elif isinstance(config, Mapping):
         data, where = dict(config), "rig config"
@@ -188,16 +186,21 @@ def load_rig_config(config: str | Path | RigConfig | Mapping[str, Any],
     if overrides:
         data = merge(data, overrides)
     try:
-        return from_dict(RigConfig, data, where=where)
+        return from_dict(RealRigConfig, data, where=where)
     except (TypeError, ValueError) as error:
         if isinstance(error, ConfigError):
             raise
         raise ConfigError(f"{where}: {error}") from error
 
 
-def _as_dict(value: Any) -> Any:
-    if isinstance(value, dict):
-        return {k: _as_dict(v) for k, v in value.items()}
-    if isinstance(value, tuple):
-        return list(value)
-    return value
+def rig_to_dict(config: RealRigConfig) -> dict[str, Any]:
+    """A rig config as plain YAML/JSON values (tuples as lists); :func:`load_rig_config` reads it back."""
+
+    def plain(value: Any) -> Any:
+        if isinstance(value, dict):
+            return {k: plain(v) for k, v in value.items()}
+        if isinstance(value, tuple):
+            return list(value)
+        return value
+
+    return plain(dataclasses.asdict(config))

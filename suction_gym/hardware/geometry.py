@@ -155,8 +155,5 @@ class Pose:
         conj = quat_conj(self.quat)
         return Pose(-quat_rotate(conj, self.position), conj)
 
-    def transform_point(self, p: ArrayLike) -> Array:
-        return self.position + quat_rotate(self.quat, p)
-
     def as_values(self) -> list[float]:
         return [*self.position.tolist(), *self.quat.tolist()]

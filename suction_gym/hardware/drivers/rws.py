@@ -92,7 +92,7 @@ def _find(value: Any, key: str) -> Any:
     return None
 
 
-def _parse_challenge(header: str) -> dict[str, str]:
+def parse_challenge(header: str) -> dict[str, str]:
     """The parameters of a ``WWW-Authenticate: Digest ...`` header."""
     _, _, params = header.partition(" ")
     return {k.lower(): v1 if v1 else v2 for k, v1, v2 in re.findall(r'(\w+)=(?:"([^"]*)"|([^,\s]+))', params)}
@@ -124,7 +124,10 @@ def tls_context(config: RwsConfig) -> ssl.SSLContext:
         return ssl.create_default_context(cafile=config.ca_file)
     if config.verify_tls:
         return ssl.create_default_context()
-    return ssl._create_unverified_context()  # noqa: S323  (controllers ship self-signed certificates)
+    context = ssl.create_default_context()  # controllers ship self-signed certificates: encrypt, do not verify
+    context.check_hostname = False
+    context.verify_mode = ssl.CERT_NONE
+    return context
 
 
 class RwsClient:
@@ -215,7 +218,7 @@ class RwsClient:
             if status == 401 and self.config.version == 6:
                 challenge = headers.get("www-authenticate", "")
                 if challenge.lower().startswith("digest"):
-                    self._challenge = _parse_challenge(challenge)
+                    self._challenge = parse_challenge(challenge)
                     self._cookies.clear()
                     status, headers, payload = self._exchange(method, path, body)
         except (OSError, http.client.HTTPException) as error:

@@ -30,6 +30,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
+from suction_gym.hardware.drivers.netutil import MAX_GAP, REORDER_WINDOW, MalformedDatagram, sequence_delta
 from suction_gym.hardware.log import RDT, RX, TX, CallLog, DatagramLog
 
 RDT_PORT = 49152
@@ -53,10 +54,6 @@ TORQUE_UNITS = {"n-m": 1.0, "nm": 1.0, "n-mm": 1e-3, "nmm": 1e-3, "lbf-in": 0.11
                 "ozf-in": 0.00706155181422604}
 FORCE_UNIT_CODES = {1: "lbf", 2: "N", 3: "klbf", 4: "kN", 5: "kgf", 6: "gf"}
 TORQUE_UNIT_CODES = {1: "lbf-in", 2: "lbf-ft", 3: "N-m", 4: "N-mm", 5: "kgf-cm", 6: "kN-m"}
-
-
-class MalformedDatagram(ValueError):
-    """A datagram that is not a valid RDT request or record."""
 
 
 class NetFTError(RuntimeError):
@@ -114,18 +111,6 @@ def describe_status(status: int) -> str:
         bits = [str(b) for b in range(32) if others >> b & 1]
         parts.append(f"error bit(s) {','.join(bits)}")
     return f"0x{status:08x}: " + "; ".join(parts)
-
-
-#: a record this far behind the newest is a restarted stream, not a reordered one
-REORDER_WINDOW = 64
-#: a jump this far ahead is a restarted stream (or a corrupted record), not a gap
-MAX_GAP = 100_000
-
-
-def sequence_delta(new: int, last: int) -> int:
-    """Signed distance of two 32-bit sequence numbers, wrap-around aware."""
-    d = (new - last) & 0xFFFFFFFF
-    return d - (1 << 32) if d >= 1 << 31 else d
 
 
 @dataclass(frozen=True)

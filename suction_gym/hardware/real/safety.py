@@ -7,7 +7,7 @@
   per EGM cycle (the streamed set-point moves at most so far per 4 ms);
 - wrench limits: beyond the hold level the robot stops, beyond the retreat level it
   backs off along the tool's -z; either ends the episode;
-- watchdog timeouts for the EGM stream, the F/T stream and the env's own commands.
+- timeouts for the EGM stream, the F/T stream and the env's own commands.
 
 The EGM worker and the env import these, so the checks are the same on both sides.
 """
@@ -21,7 +21,6 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from suction_gym.hardware.geometry import (
-    quat_angle,
     quat_mul,
     quat_normalize,
     quat_to_matrix,
@@ -141,22 +140,3 @@ def wrench_level(config: SafetyConfig, wrench: ArrayLike) -> str | None:
     if force > config.force_hold or torque > config.torque_hold:
         return "hold"
     return None
-
-
-def pose_distance(p1: ArrayLike, q1: ArrayLike, p2: ArrayLike, q2: ArrayLike) -> tuple[float, float]:
-    """(translation m, rotation rad) between two poses."""
-    return float(np.linalg.norm(np.asarray(p1) - np.asarray(p2))), quat_angle(q1, q2)
-
-
-class Watchdog:
-    """Expires when ``feed`` was not called within ``timeout`` seconds (times are monotonic)."""
-
-    def __init__(self, timeout: float) -> None:
-        self.timeout = float(timeout)
-        self.last = -math.inf
-
-    def feed(self, t: float) -> None:
-        self.last = max(self.last, t)
-
-    def expired(self, now: float) -> bool:
-        return now - self.last > self.timeout

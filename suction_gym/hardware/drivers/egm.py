@@ -21,15 +21,12 @@ Every datagram in and out goes to the worker's replay log.
 
 from __future__ import annotations
 
-import contextlib
 import math
 import multiprocessing as mp
 import os
 import socket
-import sys
 import threading
 import time
-import types
 from dataclasses import dataclass
 from multiprocessing.sharedctypes import RawArray
 from pathlib import Path
@@ -38,11 +35,18 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from suction_gym.hardware import egm_pb
+from suction_gym.hardware.drivers import egm_pb
+from suction_gym.hardware.drivers.egm_cycle import CycleLimits, PoseLimits, Quat, Vec, qmul, qrot, rate_limit, slerp
+from suction_gym.hardware.drivers.netutil import (
+    MAX_GAP,
+    REORDER_WINDOW,
+    MalformedDatagram,
+    sequence_delta,
+    set_realtime,
+    without_main_module,
+)
 from suction_gym.hardware.geometry import Pose, quat_normalize
 from suction_gym.hardware.log import EGM, RX, TX, DatagramLog
-from suction_gym.hardware.netft import MAX_GAP, REORDER_WINDOW, MalformedDatagram, sequence_delta
-from suction_gym.hardware.safety import SafetyConfig
 
 Array = NDArray[np.float64]
 
@@ -252,23 +256,11 @@ def _seq_read(block: Any, fallback: list[float] | None = None, tries: int = 50) 
 
 
 # ---------------------------------------------------------------------- worker
-def _set_realtime(priority: int | None) -> str:
-    if priority is None:
-        return "normal"
-    try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(int(priority)))
-        return f"SCHED_FIFO {int(priority)}"
-    except (AttributeError, OSError, ValueError):
-        with contextlib.suppress(OSError):
-            os.nice(-10)
-        return f"normal (SCHED_FIFO {priority} refused)"
-
-
-def _worker_main(config: EgmConfig, safety: SafetyConfig, egm_from_task: list[float], cmd_block: Any,
+def _worker_main(config: EgmConfig, safety: CycleLimits, egm_from_task: list[float], cmd_block: Any,
                  status_block: Any, ready: Any, stop: Any, log_path: str | None, parent_pid: int) -> None:
     """The EGM loop (runs in its own process; see the module docstring)."""
     try:
-        scheduling = _set_realtime(config.realtime_priority)
+        scheduling = set_realtime(config.realtime_priority)
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         sock.bind((config.host, config.port))
         sock.settimeout(0.02)
@@ -285,89 +277,7 @@ def _worker_main(config: EgmConfig, safety: SafetyConfig, egm_from_task: list[fl
         log.close()
 
 
-# Scalar pose math for the worker's cycle: plain floats and tuples are several times
-# faster than numpy on 3- and 4-vectors. The same checks as suction_gym.hardware.safety
-# (a test compares them on random poses).
-Vec = tuple[float, float, float]
-Quat = tuple[float, float, float, float]
-
-
-def _qmul(a: Quat, b: Quat) -> Quat:
-    aw, ax, ay, az = a
-    bw, bx, by, bz = b
-    return (aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw)
-
-
-def _qrot(q: Quat, v: Vec) -> Vec:
-    w, x, y, z = q
-    vx, vy, vz = v
-    tx, ty, tz = 2.0 * (y * vz - z * vy), 2.0 * (z * vx - x * vz), 2.0 * (x * vy - y * vx)
-    return (vx + w * tx + y * tz - z * ty, vy + w * ty + z * tx - x * tz, vz + w * tz + x * ty - y * tx)
-
-
-def _qnormalize(q: Quat) -> Quat:
-    n = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
-    return (q[0] / n, q[1] / n, q[2] / n, q[3] / n)
-
-
-def _qdelta(a: Quat, b: Quat) -> tuple[Quat, float, Vec]:
-    """b (same hemisphere as a), the angle of b a^-1 and its unit axis."""
-    if a[0] * b[0] + a[1] * b[1] + a[2] * b[2] + a[3] * b[3] < 0.0:
-        b = (-b[0], -b[1], -b[2], -b[3])
-    d = _qmul(b, (a[0], -a[1], -a[2], -a[3]))
-    s = math.sqrt(d[1] * d[1] + d[2] * d[2] + d[3] * d[3])
-    if s < 1e-15:
-        return b, 0.0, (1.0, 0.0, 0.0)
-    return b, 2.0 * math.atan2(s, d[0]), (d[1] / s, d[2] / s, d[3] / s)
-
-
-def _qturn(axis: Vec, angle: float, q: Quat) -> Quat:
-    h = 0.5 * angle
-    sh = math.sin(h)
-    return _qnormalize(_qmul((math.cos(h), axis[0] * sh, axis[1] * sh, axis[2] * sh), q))
-
-
-def _slerp_fast(a: Quat, b: Quat, s: float) -> Quat:
-    b, angle, axis = _qdelta(a, b)
-    return _qturn(axis, s * angle, a)
-
-
-def _rate_limit_fast(p: Vec, q: Quat, gp: Vec, gq: Quat, max_t: float, max_r: float) -> tuple[Vec, Quat, bool]:
-    dx, dy, dz = gp[0] - p[0], gp[1] - p[1], gp[2] - p[2]
-    gq, angle, axis = _qdelta(q, gq)
-    n_p = math.sqrt(dx * dx + dy * dy + dz * dz)
-    scale = 1.0
-    if n_p > max_t:
-        scale = max_t / n_p
-    if angle > max_r:
-        scale = min(scale, max_r / angle)
-    if scale >= 1.0:
-        return gp, _qnormalize(gq), False
-    return (p[0] + scale * dx, p[1] + scale * dy, p[2] + scale * dz), _qturn(axis, scale * angle, q), True
-
-
-class _Limits:
-    """The workspace box and tilt cone as floats, for commanded and measured poses."""
-
-    def __init__(self, safety: SafetyConfig) -> None:
-        self.lo = tuple(float(v) for v in safety.workspace_min)
-        self.hi = tuple(float(v) for v in safety.workspace_max)
-        self.margin = float(safety.measured_margin)
-        self.cos_cone = math.cos(math.radians(min(180.0, safety.tilt_cone_deg)))
-        self.cos_cone_measured = math.cos(math.radians(min(180.0, safety.tilt_cone_deg + safety.measured_margin_deg)))
-
-    def ok(self, p: Vec, q: Quat, measured: bool = False) -> bool:
-        m = self.margin if measured else 0.0
-        lo, hi = self.lo, self.hi
-        if not (lo[0] - m <= p[0] <= hi[0] + m and lo[1] - m <= p[1] <= hi[1] + m and lo[2] - m <= p[2] <= hi[2] + m):
-            return False
-        _, x, y, _ = q
-        down = -(1.0 - 2.0 * (x * x + y * y))  # -(tool z axis . task z) = cos(tilt)
-        return down >= (self.cos_cone_measured if measured else self.cos_cone)
-
-
-def _worker_loop(config: EgmConfig, safety: SafetyConfig, task_from_egm: Pose, sock: socket.socket, cmd_block: Any,
+def _worker_loop(config: EgmConfig, safety: CycleLimits, task_from_egm: Pose, sock: socket.socket, cmd_block: Any,
                  status_block: Any, stop: Any, log: DatagramLog, parent_pid: int) -> None:
     st = [0.0] * (_St.SIZE - 1)  # the status values without the seq slot
     o = -1  # status index offset (st excludes slot 0)
@@ -375,7 +285,7 @@ def _worker_loop(config: EgmConfig, safety: SafetyConfig, task_from_egm: Pose, s
     view = memoryview(buffer)
     tp: Vec = tuple(float(v) for v in task_from_egm.position)  # type: ignore[assignment]
     tq: Quat = tuple(float(v) for v in task_from_egm.quat)  # type: ignore[assignment]
-    limits = _Limits(safety)
+    limits = PoseLimits(safety)
     max_t, max_r = safety.max_cycle_translation, safety.max_cycle_rotation
     cmd_p: Vec = (0.0, 0.0, 0.0)
     cmd_q: Quat = (1.0, 0.0, 0.0, 0.0)
@@ -394,8 +304,8 @@ def _worker_loop(config: EgmConfig, safety: SafetyConfig, task_from_egm: Pose, s
     C = _Cmd
 
     def task_pose(p: Vec, q: Quat) -> tuple[Vec, Quat]:
-        r = _qrot(tq, p)
-        return (tp[0] + r[0], tp[1] + r[1], tp[2] + r[2]), _qmul(tq, q)
+        r = qrot(tq, p)
+        return (tp[0] + r[0], tp[1] + r[1], tp[2] + r[2]), qmul(tq, q)
 
     while not stop.is_set():
         try:
@@ -467,8 +377,8 @@ def _worker_loop(config: EgmConfig, safety: SafetyConfig, task_from_egm: Pose, s
                 desired_p = (cmd[s0] + progress * (cmd[g0] - cmd[s0]),
                              cmd[s0 + 1] + progress * (cmd[g0 + 1] - cmd[s0 + 1]),
                              cmd[s0 + 2] + progress * (cmd[g0 + 2] - cmd[s0 + 2]))
-                desired_q = _slerp_fast(tuple(cmd[C.START_Q]), tuple(cmd[C.GOAL_Q]), progress)  # type: ignore[arg-type]
-                next_p, next_q, was_limited = _rate_limit_fast(cmd_p, cmd_q, desired_p, desired_q, max_t, max_r)
+                desired_q = slerp(tuple(cmd[C.START_Q]), tuple(cmd[C.GOAL_Q]), progress)  # type: ignore[arg-type]
+                next_p, next_q, was_limited = rate_limit(cmd_p, cmd_q, desired_p, desired_q, max_t, max_r)
                 limited += was_limited
                 if limits.ok(*task_pose(next_p, next_q)):
                     cmd_p, cmd_q = next_p, next_q
@@ -556,22 +466,6 @@ class EgmStatus:
 _CONTEXT: Any = None
 
 
-@contextlib.contextmanager
-def without_main_module() -> Any:
-    """Hide ``__main__`` while a child process starts, so that it does not re-run the caller's script.
-
-    The worker's target lives in this module; the child needs nothing of ``__main__``,
-    and a script without an ``if __name__ == "__main__"`` guard would otherwise run again.
-    """
-    main = sys.modules.get("__main__")
-    sys.modules["__main__"] = types.ModuleType("__main__")
-    try:
-        yield
-    finally:
-        if main is not None:
-            sys.modules["__main__"] = main
-
-
 def _context() -> Any:
     """A forkserver context that preloads this module: a worker starts in milliseconds."""
     global _CONTEXT
@@ -579,7 +473,7 @@ def _context() -> Any:
         methods = mp.get_all_start_methods()
         _CONTEXT = mp.get_context("forkserver" if "forkserver" in methods else "spawn")
         if "forkserver" in methods:
-            _CONTEXT.set_forkserver_preload(["suction_gym.hardware.egm"])
+            _CONTEXT.set_forkserver_preload(["suction_gym.hardware.drivers.egm"])
     return _CONTEXT
 
 
@@ -594,7 +488,7 @@ class EgmClient:
         dry_run: the worker never moves the set-point (it answers with the held pose).
     """
 
-    def __init__(self, config: EgmConfig, safety: SafetyConfig, egm_from_task: Pose,
+    def __init__(self, config: EgmConfig, safety: CycleLimits, egm_from_task: Pose,
                  log_path: str | Path | None = None, dry_run: bool = False) -> None:
         self.config = config
         self.safety = safety
@@ -625,6 +519,12 @@ class EgmClient:
         """Start the worker and wait until its socket is bound."""
         if self._process is not None:
             return
+        # beat from now on: a worker that comes up slowly (a loaded machine, a cold forkserver) must not
+        # find a stale heartbeat and take the env for gone
+        self._beat_stop.clear()
+        self._write(HEARTBEAT=time.monotonic())
+        self._beat_thread = threading.Thread(target=self._beat, name="egm-heartbeat", daemon=True)
+        self._beat_thread.start()
         parent, child = self._ctx.Pipe(duplex=False)
         self._process = self._ctx.Process(
             target=_worker_main, name="egm-worker", daemon=True,
@@ -642,9 +542,6 @@ class EgmClient:
             self.stop()
             raise RuntimeError(f"the EGM worker failed to bind {self.config.host}:{self.config.port}: {message[1]}")
         self.port, self.scheduling = int(message[1]), str(message[2])
-        self._beat_stop.clear()
-        self._beat_thread = threading.Thread(target=self._beat, name="egm-heartbeat", daemon=True)
-        self._beat_thread.start()
 
     def _beat(self) -> None:
         while not self._beat_stop.wait(0.02):

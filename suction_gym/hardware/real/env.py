@@ -19,9 +19,11 @@ import gymnasium as gym
 import numpy as np
 from numpy.typing import NDArray
 
-from suction_gym.hardware import egm_pb
-from suction_gym.hardware.config import RigConfig, load_rig_config
-from suction_gym.hardware.egm import EgmClient, EgmStatus
+from suction_gym.hardware.config import RealRigConfig, load_rig_config
+from suction_gym.hardware.drivers import egm_pb
+from suction_gym.hardware.drivers.egm import EgmClient, EgmStatus
+from suction_gym.hardware.drivers.netft import NetFTClient, describe_status, fetch_calibration
+from suction_gym.hardware.drivers.rws import RwsClient, tls_context
 from suction_gym.hardware.geometry import (
     Pose,
     hemisphere,
@@ -32,10 +34,8 @@ from suction_gym.hardware.geometry import (
     rotvec_to_quat,
 )
 from suction_gym.hardware.log import CallLog, DatagramLog
-from suction_gym.hardware.netft import NetFTClient, describe_status, fetch_calibration
-from suction_gym.hardware.rws import RwsClient, tls_context
-from suction_gym.hardware.safety import check_pose, limit_step, wrench_level
-from suction_gym.hardware.wrench_pipeline import WrenchPipeline
+from suction_gym.hardware.real.safety import check_pose, limit_step, wrench_level
+from suction_gym.hardware.real.wrench_pipeline import WrenchPipeline
 from suction_gym.spaces import OBS_SLICES, OBSERVATION_SIZE, action_space, observation_space
 from suction_gym.tasks import TOOL_DOWN_QUAT, Task, load_task_config, make_task
 
@@ -100,7 +100,7 @@ class BlockTiltRealEnv(gym.Env):
 
     | Parameter          | Default | Description                                                  |
     |--------------------|---------|--------------------------------------------------------------|
-    | `config`           | "twin"  | rig preset name, YAML path, mapping, RigConfig               |
+    | `config`           | "twin"  | rig preset name, YAML path, mapping, RealRigConfig           |
     | `task`, `finger_offset`, `tilt_direction`, `target_angle_deg`, `max_episode_steps` | rig's | as in the sim |
     | `angle_estimator`  | None    | `f(obs) -> angle (rad) or None`, e.g. an agent's estimator   |
     | `dry_run`          | rig's   | connect and observe, never move or switch anything           |
@@ -119,7 +119,7 @@ class BlockTiltRealEnv(gym.Env):
 
     def __init__(
         self,
-        config: str | Path | RigConfig | Mapping[str, Any] = "twin",
+        config: str | Path | RealRigConfig | Mapping[str, Any] = "twin",
         task: str | None = None,
         finger_offset: float | None = None,
         tilt_direction: str | None = None,
