@@ -142,7 +142,7 @@ def test_reset_observes_what_the_twin_simulates(twin: Twin, fresh: gym.Env) -> N
 def test_nan_and_inf_actions_are_refused_before_anything_is_sent(twin: Twin, fresh: gym.Env) -> None:
     egm = fresh.unwrapped.egm
     motion = egm.status().motion_id
-    poses = len(twin.egm.sensor_poses)
+    since = time.monotonic()  # the set-points the twin received from now on (its log is a bounded deque)
     for bad in ([np.nan, 0, 0, 0, 0, 0], [0, 0, 0, np.inf, 0, 0], [0, 0, 0, 0, 0, -np.inf]):
         with pytest.raises(ValueError, match="finite"):
             fresh.step(np.array(bad))
@@ -150,17 +150,17 @@ def test_nan_and_inf_actions_are_refused_before_anything_is_sent(twin: Twin, fre
         fresh.step(np.zeros(5))
     time.sleep(0.03)
     assert egm.status().motion_id == motion
-    assert len({tuple(p.round(9)) for _, p, _ in list(twin.egm.sensor_poses)[poses:]}) <= 1  # the set-point stayed
+    assert len({tuple(p.round(9)) for t, p, _ in list(twin.egm.sensor_poses) if t >= since}) <= 1  # it stayed
     assert not fresh.step(np.zeros(6))[2]  # the env goes on
 
 
 def test_step_and_cycle_motion_limits(twin: Twin, fresh: gym.Env) -> None:
     before = fresh.unwrapped._cmd_p.copy()
-    first = len(twin.egm.sensor_poses)
+    since = time.monotonic()
     _, _, terminated, _, info = fresh.step(np.array([1.0, -1.0, 0.0, 0.0, 0.0, 0.0]))  # 7.1 mm > 6 mm per step
     assert not terminated and info["step_clamped"]
     assert np.linalg.norm(info["commanded_position"] - before) == pytest.approx(0.006, abs=1e-9)
-    streamed = np.array([p for _, p, _ in list(twin.egm.sensor_poses)[first:]])
+    streamed = np.array([p for t, p, _ in list(twin.egm.sensor_poses) if t >= since])
     cycle = np.linalg.norm(np.diff(streamed, axis=0), axis=1)
     assert cycle.max() <= fresh.unwrapped.safety.max_cycle_translation + 1e-9  # 0.5 mm per 4 ms
     assert fresh.unwrapped.egm.status().rate_limited > 0
