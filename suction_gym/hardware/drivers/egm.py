@@ -452,6 +452,7 @@ class EgmStatus:
     progress: float
     initialized: bool
     worker_age: float  # s since the worker last showed it is alive
+    cleared: int  # the last fault clear the worker applied (see :meth:`EgmClient.clear_fault`)
 
     @property
     def running(self) -> bool:
@@ -600,9 +601,11 @@ class EgmClient:
         """Freeze the set-point where it is."""
         self._write(MODE=0, HEARTBEAT=time.monotonic())
 
-    def clear_fault(self) -> None:
+    def clear_fault(self) -> int:
+        """Ask the worker to drop its latched fault (applied with the next EgmRobot); returns the request's id."""
         self._clear_id += 1
         self._write(CLEAR_ID=self._clear_id)
+        return self._clear_id
 
     # ------------------------------------------------------------------ state
     def status(self) -> EgmStatus:
@@ -631,7 +634,7 @@ class EgmClient:
             resyncs=int(v[_St.RESYNCS]), fault=FAULTS.get(fault_code) if fault_code else None,
             proc_time=v[_St.PROC], max_proc_time=v[_St.PROC_MAX], motion_id=int(v[_St.MOTION_ID]),
             progress=v[_St.PROGRESS], initialized=bool(v[_St.INITIALIZED]),
-            worker_age=now - v[_St.T_ALIVE] if v[_St.T_ALIVE] else math.inf,
+            worker_age=now - v[_St.T_ALIVE] if v[_St.T_ALIVE] else math.inf, cleared=int(v[_St.CLEAR_ID]),
         )
 
     def wait(self, predicate: Any, timeout: float, poll: float = 0.002) -> EgmStatus | None:

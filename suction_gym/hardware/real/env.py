@@ -386,9 +386,11 @@ class BlockTiltRealEnv(gym.Env):
             raise
 
     def _reset(self, bias: bool) -> tuple[NDArray[np.float64], dict[str, Any]]:
-        self.egm.clear_fault()
+        clear = self.egm.clear_fault()
         self._connect()
-        time.sleep(0.01)  # one EGM cycle or two, for the worker to clear
+        if self.egm.wait(lambda s: s.cleared >= clear, self.episode_config.egm_start_timeout) is None:
+            raise HardwareError(f"the EGM worker did not clear its fault {self.egm.status().fault!r} within "
+                                f"{self.episode_config.egm_start_timeout} s")
         self._fault = None
         self._step_count = 0
         ep = self.episode_config
