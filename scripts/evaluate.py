@@ -111,7 +111,7 @@ def run_episode(env: gym.Env, agent: Any, seed: int, extra: bool = False) -> dic
 
 def _record_extra(env: gym.Env, agent: Any, trace: dict[str, list[Any]]) -> None:
     """The baseline rows' per-step quantities (see :func:`run_episode`)."""
-    from suction_gym.sim.cup_kinematics import joints_to_displacement
+    from suction_gym.mechanics.cup_kinematics import joints_to_displacement
 
     info = getattr(agent, "info", {})
     force = info.get("planned_finger_force")
@@ -122,7 +122,7 @@ def _record_extra(env: gym.Env, agent: Any, trace: dict[str, list[Any]]) -> None
         trace.setdefault("bend_estimated_deg", []).append(float(np.rad2deg(np.linalg.norm(X[3:5]))))
     u = env.unwrapped
     if u.task.effector == "suction_cup":
-        q = u.data.qpos[u.ids.cup_qpos:u.ids.cup_qpos + 6]
+        q = u.data.qpos[u.ids.effector_qpos:u.ids.effector_qpos + 6]
         X_true = joints_to_displacement(q, u.task.cup_neutral_length)
         trace.setdefault("bend_true_deg", []).append(float(np.rad2deg(np.linalg.norm(X_true[3:5]))))
 

@@ -34,7 +34,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from suction_gym.calibration.real_data import default_real_data_path, load_real_calibration, real_data_missing_message
-from suction_gym.sim.cup_kinematics import (
+from suction_gym.mechanics.cup_kinematics import (
     CUP_NEUTRAL_LENGTH,
     displacement_to_joints,
     joint_forces_from_wrench,

@@ -3,13 +3,21 @@
 A :class:`Perturbation` holds the true values that differ from the nominal task. The
 environment takes one fixed set (``perturbation={...}``), one per reset
 (``reset(options={"perturbation": {...}})``) and ranges to draw from per episode
-(``randomize={key: [low, high]}``); unknown keys are refused by name.
+(``randomize={key: [low, high]}``); unknown keys are refused by name, values outside a
+key's physical range with the range.
+
+Each key is declared once, as a field of :class:`Perturbation` made by :func:`_key`:
+its default, unit, physical range, documentation and how it acts on the simulated
+scene (:class:`~suction_gym.sim.scene.Scene`) and on the F/T sensor
+(:class:`~suction_gym.sim.sensor.ForceTorqueSensor`). The scene, the sensor and the
+hardware twin all read this one declaration (:data:`PERTURBATION_SPECS`); adding a key
+is adding one field here.
 """
 
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -19,52 +27,108 @@ from suction_gym.config import ConfigError
 
 
 @dataclass(frozen=True)
-class Perturbation:
-    """True values that the agent does not know.
+class PerturbationSpec:
+    """One perturbation key: what it means and how it acts.
 
     Attributes:
-        table_z_offset: true minus nominal table height, m (the paper: +-1, +-2 mm).
-        pad_thickness: a compliant foam pad glued on the block's top, m (paper: 8 mm).
-        mass_scale: true block mass over nominal.
-        friction: true block-table friction coefficient; None keeps the nominal.
-        cup_stiffness_scale: true cup stiffness over the fitted law.
-        ft_bias: F/T bias (Fx, Fy, Fz in N, Tx, Ty, Tz in N m), added to every reading.
-        ft_noise_std: F/T noise std (force N, torque N m); None keeps the preset's.
+        name: the key.
+        doc: what the true value is.
+        unit: SI unit of the value (or of each component).
+        low / high: physical range, inclusive, of the value (or of each component).
+        size: 0 for a scalar, else the vector's length.
+        nullable: None is allowed and keeps the preset's value.
+        scene: ``scene(scene, value)`` writes the value into the simulated scene, from
+            the nominal model (the scene calls it at every reset).
+        sensor: ``sensor(ft_sensor, value)`` sets the F/T sensor's reading model.
     """
 
-    table_z_offset: float = 0.0
-    pad_thickness: float = 0.0
-    mass_scale: float = 1.0
-    friction: float | None = None
-    cup_stiffness_scale: float = 1.0
-    ft_bias: tuple[float, ...] = (0.0,) * 6
-    ft_noise_std: tuple[float, ...] | None = None
+    name: str
+    doc: str
+    unit: str
+    low: float
+    high: float
+    size: int = 0
+    nullable: bool = False
+    scene: Callable[[Any, Any], None] | None = None
+    sensor: Callable[[Any, Any], None] | None = None
+
+    def check(self, value: Any) -> None:
+        """Raise a :class:`ConfigError` naming the key and its range if ``value`` is outside it."""
+        if value is None:
+            if not self.nullable:
+                raise ConfigError(f"perturbation {self.name} must not be None")
+            return
+        array = np.asarray(value, dtype=np.float64)
+        shape = (self.size,) if self.size else ()
+        if array.shape != shape:
+            raise ConfigError(f"perturbation {self.name} must be {self.size or 'a'} value(s), got {value!r}")
+        if not np.all(np.isfinite(array)):
+            raise ConfigError(f"perturbation {self.name} must be finite, got {value!r}")
+        if np.any(array < self.low) or np.any(array > self.high):
+            raise ConfigError(
+                f"perturbation {self.name}={value!r} is out of its physical range "
+                f"[{self.low:g}, {self.high:g}] {self.unit}".rstrip()
+            )
+
+
+def _key(default: Any, doc: str, unit: str, low: float, high: float, *, size: int = 0, nullable: bool = False,
+         scene: Callable[[Any, Any], None] | None = None, sensor: Callable[[Any, Any], None] | None = None) -> Any:
+    """A :class:`Perturbation` field carrying its :class:`PerturbationSpec` (the name is filled in below)."""
+    spec = PerturbationSpec("", doc, unit, low, high, size, nullable, scene, sensor)
+    return dataclasses.field(default=default, metadata={"spec": spec})
+
+
+@dataclass(frozen=True)
+class Perturbation:
+    """True values that the agent does not know; see :data:`PERTURBATION_SPECS` for each key."""
+
+    table_z_offset: float = _key(
+        0.0, "true minus nominal table height (the paper: +-1, +-2 mm)", "m", -0.01, 0.01,
+        scene=lambda scene, v: scene.set_table_offset(v))
+    pad_thickness: float = _key(
+        0.0, "a compliant foam pad glued on the block's top (the paper: 8 mm)", "m", 0.0, 0.02,
+        scene=lambda scene, v: scene.set_pad(v))
+    mass_scale: float = _key(
+        1.0, "true block mass (and inertia) over nominal", "", 0.05, 20.0,
+        scene=lambda scene, v: scene.scale_block_mass(v))
+    friction: float | None = _key(
+        None, "true block-table friction coefficient; None keeps the nominal", "", 1e-9, 3.0, nullable=True,
+        scene=lambda scene, v: scene.set_friction(v))
+    cup_stiffness_scale: float = _key(
+        1.0, "true effector stiffness over nominal (the cup's fitted law, the finger's tip springs)", "", 0.1, 10.0,
+        scene=lambda scene, v: scene.effector.scale_stiffness(v))
+    ft_bias: tuple[float, ...] = _key(
+        (0.0,) * 6, "F/T bias (Fx, Fy, Fz, Tx, Ty, Tz) added to every reading", "N, N m", -100.0, 100.0, size=6,
+        sensor=lambda sensor, v: sensor.set_bias(v))
+    ft_noise_std: tuple[float, ...] | None = _key(
+        None, "F/T noise std (force, torque); None keeps the preset's", "N, N m", 0.0, 10.0, size=2, nullable=True,
+        sensor=lambda sensor, v: sensor.set_noise_std(v))
 
     def __post_init__(self) -> None:
-        checks = {
-            "table_z_offset": abs(self.table_z_offset) <= 0.01,
-            "pad_thickness": 0.0 <= self.pad_thickness <= 0.02,
-            "mass_scale": 0.05 <= self.mass_scale <= 20.0,
-            "friction": self.friction is None or 0.0 < self.friction <= 3.0,
-            "cup_stiffness_scale": 0.1 <= self.cup_stiffness_scale <= 10.0,
-        }
-        for name, ok in checks.items():
-            value = getattr(self, name)
-            if value is not None and not np.all(np.isfinite(value)):
-                raise ConfigError(f"perturbation {name} must be finite, got {value!r}")
-            if not ok:
-                raise ConfigError(f"perturbation {name}={value!r} is out of its physical range")
-        if len(self.ft_bias) != 6 or not np.all(np.isfinite(self.ft_bias)):
-            raise ConfigError(f"perturbation ft_bias must be 6 finite values, got {self.ft_bias!r}")
-        if self.ft_noise_std is not None and (
-            len(self.ft_noise_std) != 2 or not np.all(np.isfinite(self.ft_noise_std))
-            or min(self.ft_noise_std) < 0
-        ):
-            raise ConfigError(f"perturbation ft_noise_std must be 2 values >= 0, got {self.ft_noise_std!r}")
+        for spec in PERTURBATION_SPECS.values():
+            spec.check(getattr(self, spec.name))
 
 
-PERTURBATION_KEYS = tuple(f.name for f in dataclasses.fields(Perturbation))
-_VECTOR_SIZES = {"ft_bias": 6, "ft_noise_std": 2}
+def _specs() -> dict[str, PerturbationSpec]:
+    specs = {}
+    for f in dataclasses.fields(Perturbation):
+        specs[f.name] = dataclasses.replace(f.metadata["spec"], name=f.name)
+    return specs
+
+
+#: Every key's declaration, in the field order (which fixes the order of random draws).
+PERTURBATION_SPECS: dict[str, PerturbationSpec] = _specs()
+PERTURBATION_KEYS = tuple(PERTURBATION_SPECS)
+
+
+def describe_perturbations() -> str:
+    """A markdown table of the keys, their units, ranges and meaning (for docs and ``--help``)."""
+    rows = ["| key | unit | range | default | meaning |", "|---|---|---|---|---|"]
+    defaults = Perturbation()
+    for spec in PERTURBATION_SPECS.values():
+        rows.append(f"| `{spec.name}` | {spec.unit} | [{spec.low:g}, {spec.high:g}] | "
+                    f"{getattr(defaults, spec.name)!r} | {spec.doc} |")
+    return "\n".join(rows)
 
 
 def _check_keys(mapping: Mapping[str, Any], where: str) -> None:
@@ -76,13 +140,15 @@ def _check_keys(mapping: Mapping[str, Any], where: str) -> None:
 
 
 def _normalise(key: str, value: Any) -> Any:
-    if key in _VECTOR_SIZES:
-        if value is None:
-            return None
-        array = np.broadcast_to(np.asarray(value, dtype=np.float64), (_VECTOR_SIZES[key],))
-        return tuple(float(v) for v in array)
+    spec = PERTURBATION_SPECS[key]
     if value is None:
         return None
+    if spec.size:
+        try:
+            array = np.broadcast_to(np.asarray(value, dtype=np.float64), (spec.size,))
+        except (ValueError, TypeError) as error:
+            raise ConfigError(f"perturbation {key} must be {spec.size} values (or one), got {value!r}") from error
+        return tuple(float(v) for v in array)
     if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
         raise ConfigError(f"perturbation {key} must be a number, got {value!r}")
     return float(value)

@@ -21,8 +21,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from suction_gym.config import find_preset, from_dict, is_yaml_path, load_yaml, preset_names
-from suction_gym.sim.cup_kinematics import CUP_NEUTRAL_LENGTH
-from suction_gym.sim.seal import SealLimits, ring_seal_limits
+from suction_gym.mechanics.cup_kinematics import CUP_NEUTRAL_LENGTH
+from suction_gym.mechanics.seal import SealLimits, ring_seal_limits
 
 #: Where the task presets are shipped: ``suction_gym/presets/tasks/*.yaml`` (package data).
 TASK_PRESETS = ("suction_gym", "presets/tasks")

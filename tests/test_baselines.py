@@ -17,10 +17,11 @@ import suction_gym  # noqa: F401  (registers the environments)
 from agents.baselines.open_loop import OpenLoopAgent, OpenLoopPlanner
 from agents.baselines.point_finger_mechanics import PointFingerMechanics
 from agents.qp.agent import QPAgent
-from agents.qp.controller import octagon_directions
-from agents.qp.kinematics import BlockTiltKinematics, rotvec_to_matrix
+from agents.qp.kinematics import BlockTiltKinematics
 from agents.registry import make_agent
 from suction_gym.config import ConfigError
+from suction_gym.mechanics.contact import octagon_directions
+from suction_gym.mechanics.rotations import rotvec_to_matrix
 from suction_gym.spaces import OBS_SLICES
 from suction_gym.tasks import load_task_config, make_task
 
@@ -166,7 +167,7 @@ def test_point_finger_env_has_no_seal_and_cannot_pull() -> None:
     env = gym.make(ENV_ID, effector="point_finger", perturbation=QUIET)
     obs, info = env.reset(seed=0)
     u = env.unwrapped
-    assert u.ids.seal_eq < 0 and u.ids.effector == "point_finger" and u.model.neq == 0
+    assert u.ids.seal_eq < 0 and u.scene.effector.name == "point_finger" and u.model.neq == 0
     assert not info["sealed"] and info["seal_margin"] == -np.inf
     for _ in range(3):
         obs, _, _, _, info = env.step(np.array([0.0, 0.0, -0.04, 0.0, 0.0, 0.0]))  # press 0.2 mm a step
@@ -177,7 +178,7 @@ def test_point_finger_env_has_no_seal_and_cannot_pull() -> None:
     assert np.all(np.abs(obs[OBS_SLICES["wrench"]]) < 1e-6)
     assert abs(u.data.xpos[u.ids.block_body][2] - block_z) < 2e-4, "the block stays on the table"
     assert abs(u.object_angle()) < np.deg2rad(0.1) and info["failure"] is None
-    tip = u.data.xpos[u.ids.lip_body][2]
+    tip = u.data.xpos[u.ids.effector_body][2]
     assert tip - (block_z + u.task.block_size[2] / 2) > 0.01, "the finger rose off the block"
 
 
@@ -185,7 +186,7 @@ def test_point_finger_arguments_are_checked() -> None:
     env = gym.make(ENV_ID, effector="point_finger", finger_friction=0.8)
     u = env.unwrapped
     assert u.task.effector == "point_finger" and u.task.finger_friction == pytest.approx(0.8)
-    assert u.model.pair_friction[u.ids.finger_pair][0] == pytest.approx(0.8)
+    assert u.model.pair_friction[u.scene.effector.pair][0] == pytest.approx(0.8)
     with pytest.raises(ValueError, match="effector"):
         gym.make(ENV_ID, effector="gripper")
     with pytest.raises(ValueError, match="point_finger"):
@@ -300,7 +301,7 @@ def test_point_finger_agent_refuses_the_cup() -> None:
 @pytest.mark.slow
 def test_keep_orientation_bends_the_cup_past_forty_degrees() -> None:
     """Heavy block, a strong C_rot: it reaches the target while the cup bends past 40 deg (the sim's joints)."""
-    from suction_gym.sim.cup_kinematics import joints_to_displacement
+    from suction_gym.mechanics.cup_kinematics import joints_to_displacement
 
     env = gym.make(ENV_ID, task="heavy")
     agent = make_agent("qp_keep_orientation")
@@ -311,7 +312,7 @@ def test_keep_orientation_bends_the_cup_past_forty_degrees() -> None:
     terminated = truncated = False
     while not (terminated or truncated):
         obs, _, terminated, truncated, info = env.step(agent.act(obs))
-        X = joints_to_displacement(u.data.qpos[u.ids.cup_qpos:u.ids.cup_qpos + 6], u.task.cup_neutral_length)
+        X = joints_to_displacement(u.data.qpos[u.ids.effector_qpos:u.ids.effector_qpos + 6], u.task.cup_neutral_length)
         bends.append(np.rad2deg(np.linalg.norm(X[3:5])))
     assert info["is_success"], info["failure"]
     assert max(bends) > 40.0

@@ -15,9 +15,9 @@ from suction_gym.calibration.rig import (
     RigConfig,
     collect_calibration,
     sample_displacements,
-    tool_wrench_to_contact,
 )
 from suction_gym.config import ConfigError, from_dict
+from suction_gym.mechanics.contact import tool_wrench_to_contact
 
 SCRIPTS = Path(__file__).resolve().parents[1] / "scripts"
 

@@ -15,7 +15,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from suction_gym.calibration.real_data import default_real_data_path, load_real_calibration
-from suction_gym.sim.cup_kinematics import CUP_NEUTRAL_LENGTH, joints_to_displacement
+from suction_gym.mechanics.cup_kinematics import CUP_NEUTRAL_LENGTH, joints_to_displacement
 from suction_gym.sim.cup_law import DEFAULT_PARAMS_PATH, CupLaw, holdout_split, nrmse
 
 MM = 1e-3
@@ -249,7 +249,7 @@ def test_fit_script_holdout() -> None:
         spec.loader.exec_module(module)
     finally:
         del sys.modules[spec.name]
-    from suction_gym.sim.cup_kinematics import displacement_to_joints, joint_forces_from_wrench
+    from suction_gym.mechanics.cup_kinematics import displacement_to_joints, joint_forces_from_wrench
 
     X, W = load_real_calibration(default_real_data_path())
     q = displacement_to_joints(X)

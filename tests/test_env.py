@@ -12,7 +12,7 @@ from gymnasium.utils.env_checker import check_env
 
 import suction_gym  # noqa: F401  (registers the environments)
 from suction_gym.config import ConfigError
-from suction_gym.sim.cup_kinematics import joints_to_displacement
+from suction_gym.mechanics.cup_kinematics import joints_to_displacement
 from suction_gym.spaces import OBS_SLICES
 
 ENV_ID = "suction_gym/BlockTilt-v0"
@@ -182,7 +182,7 @@ def test_with_the_seal_broken_the_block_is_free() -> None:
     for _ in range(5):
         u.step(np.zeros(6))
     block_z = u.data.xpos[u.ids.block_body][2]
-    lip_z = u.data.xpos[u.ids.lip_body][2]
+    lip_z = u.data.xpos[u.ids.effector_body][2]
     assert block_z == pytest.approx(u.task.block_size[2] / 2, abs=1e-3)
     assert abs(u.object_angle()) < np.deg2rad(2.0)
     assert lip_z - (block_z + u.task.block_size[2] / 2) > 0.02
@@ -191,7 +191,7 @@ def test_with_the_seal_broken_the_block_is_free() -> None:
 def _predicted_reading(env: gym.Env) -> np.ndarray:
     """The F/T reading the cup law predicts from the simulated cup deformation."""
     u = env.unwrapped
-    q = u.data.qpos[u.ids.cup_qpos:u.ids.cup_qpos + 6]
+    q = u.data.qpos[u.ids.effector_qpos:u.ids.effector_qpos + 6]
     X = joints_to_displacement(q, u.task.cup_neutral_length)
     W = u.cup_law.contact_wrench(X)
     from scipy.spatial.transform import Rotation

@@ -53,8 +53,8 @@ def test_pipeline_reproduces_the_simulated_observation(tilted_sim) -> None:
                                            tool_com=(0.0, 0.0, com_z), sensor_offset=OFFSET))
     raw_tool = -sim.data.sensordata[sim.ids.ft_sensor_adr:sim.ids.ft_sensor_adr + 6]
     reading = _to_sensor(raw_tool, Pose.from_values(SENSOR_IN_TOOL)) + np.array(OFFSET)
-    _, quat = sim._wrist_pose_task()
-    expected = sim._sensor.true_wrench(sim.data, sim.ids)
+    _, quat = sim.scene.wrist_pose_task()
+    expected = sim.scene.ft_wrench()
     assert np.linalg.norm(expected[:3]) > 0.5  # a real load, not a trivial zero
     np.testing.assert_allclose(pipeline.wrench(np.tile(reading, (10, 1)), quat), expected, atol=1e-9)
 

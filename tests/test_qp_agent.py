@@ -17,15 +17,10 @@ import suction_gym  # noqa: F401  (registers the environments)
 from agents.qp.agent import QPAgent, calibration_dataset
 from agents.qp.config import QPAgentConfig, load_agent_config
 from agents.qp.fast_qp import CompiledQP
-from agents.qp.kinematics import (
-    BlockTiltKinematics,
-    matrix_to_rotvec,
-    quat_to_matrix,
-    rotvec_to_matrix,
-    tool_wrench_to_contact,
-)
+from agents.qp.kinematics import BlockTiltKinematics
 from agents.scripted import ScriptedTiltAgent
 from suction_gym.config import ConfigError
+from suction_gym.mechanics.rotations import matrix_to_rotvec, quat_to_matrix, rotvec_to_matrix
 from suction_gym.spaces import OBS_SLICES
 from suction_gym.tasks import load_task_config, make_task
 
@@ -112,16 +107,6 @@ def test_edge_rows_allow_exactly_the_tilt() -> None:
     tilt[4] = 1.0
     tilt[0:3] = np.cross(tilt[3:6], s.object_position - s.edge_points[0])
     np.testing.assert_allclose(E @ tilt, 0.0, atol=1e-12)
-
-
-def test_wrench_conversion_agrees_with_the_rig() -> None:
-    from suction_gym.calibration.rig import tool_wrench_to_contact as rig_conversion
-
-    rng = np.random.default_rng(0)
-    t = np.array([0.0, 0.0, 0.025])
-    for _ in range(5):
-        reading, X = rng.normal(size=6), np.concatenate([rng.normal(size=3) * 0.01, rng.normal(size=3) * 0.3])
-        np.testing.assert_allclose(tool_wrench_to_contact(reading, X, t), rig_conversion(reading, X, t), atol=1e-12)
 
 
 # ---------------------------------------------------------------------- compiled QPs

@@ -43,11 +43,12 @@ from numpy.typing import NDArray
 
 from agents.qp.agent import CalibrationSource, calibration_dataset, split_calibration, task_preset
 from agents.qp.config import QPAgentConfig, agent_preset, load_agent_config
-from agents.qp.controller import octagon_directions
 from agents.qp.cup_model import LocallyLinearCupModel
-from agents.qp.kinematics import BlockTiltKinematics, quat_to_matrix, rotvec_to_matrix, wrist_twist
+from agents.qp.kinematics import BlockTiltKinematics, wrist_twist
 from suction_gym.calibration.dataset import CalibrationDataset
 from suction_gym.config import ConfigError, from_dict, is_yaml_path, load_yaml, merge
+from suction_gym.mechanics.contact import octagon_directions
+from suction_gym.mechanics.rotations import quat_to_matrix, rotvec_to_matrix
 from suction_gym.tasks import Task
 
 Array = NDArray[np.float64]

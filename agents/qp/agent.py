@@ -33,12 +33,13 @@ from agents.qp.controller import ControlPlan, TiltController
 from agents.qp.cup_model import LocallyLinearCupModel
 from agents.qp.effector import EffectorQP
 from agents.qp.estimator import Estimate, TiltEstimator
-from agents.qp.kinematics import BlockTiltKinematics, quat_to_matrix
+from agents.qp.kinematics import BlockTiltKinematics
 from agents.qp.local_model import linearise
 from agents.qp.point_finger import PointFingerQP
 from suction_gym.calibration import calibration_for_task
 from suction_gym.calibration.dataset import CalibrationDataset
 from suction_gym.config import ConfigError
+from suction_gym.mechanics.rotations import quat_to_matrix
 from suction_gym.spaces import OBS_SLICES
 from suction_gym.tasks import Task, available_tasks
 

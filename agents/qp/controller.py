@@ -26,17 +26,15 @@ from numpy.typing import NDArray
 
 from agents.qp.config import ControlQPConfig
 from agents.qp.fast_qp import CompiledQP, QPResult
-from agents.qp.kinematics import BlockState, BlockTiltKinematics, matrix_to_rotvec
+from agents.qp.kinematics import BlockState, BlockTiltKinematics
 from agents.qp.local_model import LocalCupModel
+from suction_gym.mechanics.contact import octagon_directions
+from suction_gym.mechanics.rotations import matrix_to_rotvec
 from suction_gym.tasks import Task
 
 Array = NDArray[np.float64]
 
 
-def octagon_directions() -> Array:
-    """The eight ``d_k = (sin(k pi/4), cos(k pi/4))`` of eq. 9."""
-    k = np.arange(1, 9)
-    return np.stack([np.sin(k * np.pi / 4.0), np.cos(k * np.pi / 4.0)], axis=1)
 
 
 @dataclass

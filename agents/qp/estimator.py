@@ -43,8 +43,9 @@ from numpy.typing import NDArray
 
 from agents.qp.config import EstimatorConfig
 from agents.qp.fast_qp import CompiledQP, QPResult
-from agents.qp.kinematics import BlockState, BlockTiltKinematics, tool_wrench_to_contact, wrist_twist
+from agents.qp.kinematics import BlockState, BlockTiltKinematics, wrist_twist
 from agents.qp.local_model import LocalCupModel, linearise
+from suction_gym.mechanics.contact import tool_wrench_to_contact
 
 Array = NDArray[np.float64]
 

@@ -24,113 +24,16 @@ frame (translation, rotation vector). Two Jacobians of it appear:
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from suction_gym.mechanics.rotations import left_jacobian_inverse, matrix_to_rotvec, rotation_y, rotvec_to_matrix, skew
 from suction_gym.tasks import Task
 
 Array = NDArray[np.float64]
 _EYE3 = np.eye(3)
-
-
-def skew(a: ArrayLike) -> Array:
-    """The cross-product matrix ``[a]x`` with ``[a]x b = a x b``."""
-    x, y, z = float(a[0]), float(a[1]), float(a[2])
-    return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
-
-
-def cross(a: Array, b: Array) -> Array:
-    """``a x b`` for 3-vectors (numpy's ``cross`` costs ten times more on such small arrays)."""
-    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
-
-
-def rotation_y(angle: float) -> Array:
-    """Rotation by ``angle`` about +y."""
-    c, s = math.cos(angle), math.sin(angle)
-    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
-
-
-def _so3(r: ArrayLike, a: float, b: float) -> Array:
-    """``I + a [r]x + b [r]x^2`` from floats, with ``[r]x^2 = r r^T - |r|^2 I`` (one numpy call)."""
-    x, y, z = float(r[0]), float(r[1]), float(r[2])
-    n = x * x + y * y + z * z
-    return np.array([
-        [1.0 + b * (x * x - n), -a * z + b * x * y, a * y + b * x * z],
-        [a * z + b * x * y, 1.0 + b * (y * y - n), -a * x + b * y * z],
-        [-a * y + b * x * z, a * x + b * y * z, 1.0 + b * (z * z - n)],
-    ])
-
-
-def _angle(r: ArrayLike) -> float:
-    return math.sqrt(float(r[0]) ** 2 + float(r[1]) ** 2 + float(r[2]) ** 2)
-
-
-def rotvec_to_matrix(r: ArrayLike) -> Array:
-    """Rodrigues' formula: the rotation matrix of rotation vector r."""
-    t = _angle(r)
-    if t < 1e-6:
-        return _so3(r, 1.0, 0.5)
-    return _so3(r, math.sin(t) / t, (1.0 - math.cos(t)) / (t * t))
-
-
-def matrix_to_rotvec(R: ArrayLike) -> Array:
-    """The rotation vector of a rotation matrix (angles below pi - 1e-6)."""
-    R = np.asarray(R, dtype=np.float64)
-    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R.tolist()
-    cos = max(-1.0, min(1.0, 0.5 * (r00 + r11 + r22 - 1.0)))
-    angle = math.acos(cos)
-    scale = 0.5 if angle < 1e-6 else angle / (2.0 * math.sin(angle))
-    return np.array([(r21 - r12) * scale, (r02 - r20) * scale, (r10 - r01) * scale])
-
-
-def quat_to_matrix(q: ArrayLike) -> Array:
-    """Rotation matrix of a unit quaternion (w, x, y, z)."""
-    w, x, y, z = (float(v) for v in q)
-    n = w * w + x * x + y * y + z * z
-    s = 2.0 / n
-    return np.array([
-        [1.0 - s * (y * y + z * z), s * (x * y - w * z), s * (x * z + w * y)],
-        [s * (x * y + w * z), 1.0 - s * (x * x + z * z), s * (y * z - w * x)],
-        [s * (x * z - w * y), s * (y * z + w * x), 1.0 - s * (x * x + y * y)],
-    ])
-
-
-def left_jacobian(r: ArrayLike) -> Array:
-    """SO(3)'s left Jacobian: the spatial angular velocity ``w = J_l(r) dr``."""
-    t = _angle(r)
-    if t < 1e-4:
-        return _so3(r, 0.5, 1.0 / 6.0)
-    return _so3(r, (1.0 - math.cos(t)) / (t * t), (t - math.sin(t)) / (t ** 3))
-
-
-def left_jacobian_inverse(r: ArrayLike) -> Array:
-    """Inverse of SO(3)'s left Jacobian: ``dr = J_l(r)^-1 w`` for a spatial angular velocity w."""
-    t = _angle(r)
-    if t < 1e-4:
-        return _so3(r, -0.5, 1.0 / 12.0)
-    half = 0.5 * t
-    return _so3(r, -0.5, (1.0 - half * math.cos(half) / math.sin(half)) / (t * t))
-
-
-def tool_wrench_to_contact(reading: ArrayLike, X: ArrayLike, tool_from_rigid_end: ArrayLike) -> Array:
-    """Contact-frame wrench on the object from a tool-frame F/T reading at displacement X.
-
-    The reading is the cup's wrench on the robot about the tool origin; the cup's wrench
-    on the object is its negative, moved to the rigid end (``tau_re = tau - t x f``) and
-    expressed about the lip centre in the contact frame: ``f_c = R f``,
-    ``tau_c = R tau_re + p x (R f)``, ``(R, p)`` the rigid end's pose X. The same
-    conversion as the calibration rig's, so model and feedback agree.
-    """
-    w = np.asarray(reading, dtype=np.float64)
-    x = np.asarray(X, dtype=np.float64)
-    force = -w[:3]
-    torque_re = -w[3:] - cross(np.asarray(tool_from_rigid_end, dtype=np.float64), force)
-    R = rotvec_to_matrix(x[3:])
-    force_c = R @ force
-    return np.concatenate([force_c, R @ torque_re + cross(x[:3], force_c)])
 
 
 @dataclass(frozen=True)

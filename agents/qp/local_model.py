@@ -24,7 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from agents.qp.kinematics import left_jacobian, left_jacobian_inverse, skew
+from suction_gym.mechanics.rotations import left_jacobian, left_jacobian_inverse, skew
 
 Array = NDArray[np.float64]
 

@@ -38,10 +38,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from agents.qp.config import ControlQPConfig, PointFingerConfig, QPAgentConfig
-from agents.qp.controller import ContactSchedule, octagon_directions
+from agents.qp.controller import ContactSchedule
 from agents.qp.effector import EffectorQP
 from agents.qp.fast_qp import CompiledQP, QPResult
-from agents.qp.kinematics import BlockState, BlockTiltKinematics, matrix_to_rotvec, quat_to_matrix, skew
+from agents.qp.kinematics import BlockState, BlockTiltKinematics
+from suction_gym.mechanics.contact import octagon_directions
+from suction_gym.mechanics.rotations import matrix_to_rotvec, quat_to_matrix, skew
 from suction_gym.tasks import Task
 
 Array = NDArray[np.float64]

@@ -30,14 +30,14 @@ from typing import Any
 import mujoco
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.spatial.transform import Rotation
 
 from suction_gym.calibration.dataset import CalibrationDataset
 from suction_gym.config import ConfigError, from_dict, load_yaml
-from suction_gym.sim.cup_kinematics import CUP_NEUTRAL_LENGTH, displacement_to_joints, joints_to_displacement
+from suction_gym.mechanics.contact import tool_wrench_to_contact
+from suction_gym.mechanics.cup_kinematics import CUP_NEUTRAL_LENGTH
 from suction_gym.sim.cup_law import CupLaw
-from suction_gym.sim.model_builder import SceneIds, build_spec
-from suction_gym.sim.sensor import ForceTorqueSensor
+from suction_gym.sim.effectors import SuctionCup
+from suction_gym.sim.scene import Scene
 from suction_gym.tasks import Task, TaskConfig, load_task_config, make_task
 
 #: Format of the rig's data-set metadata (bumped when the sampling or physics changes).
@@ -131,25 +131,6 @@ def sample_displacements(config: RigConfig, n: int, rng: np.random.Generator) ->
     return np.column_stack([pxy, pz, rotation])
 
 
-def tool_wrench_to_contact(reading: ArrayLike, X: ArrayLike, tool_from_rigid_end: ArrayLike) -> NDArray[np.float64]:
-    """Contact-frame wrench on the object from a tool-frame F/T reading at displacement X.
-
-    The reading is the cup's wrench on the robot about the tool origin; its negative,
-    moved to the rigid end (``tau_re = tau - t x f``, ``t`` the rigid end in the tool
-    frame, axes equal) and expressed in the contact frame about the lip centre:
-    ``f_c = R f``, ``tau_c = R tau_re + p x (R f)`` with ``(R, p)`` the rigid end's
-    pose ``X`` in the contact frame.
-    """
-    w = -np.asarray(reading, dtype=np.float64)
-    x = np.asarray(X, dtype=np.float64)
-    offset = np.asarray(tool_from_rigid_end, dtype=np.float64)
-    force = w[:3]
-    torque_re = w[3:] - np.cross(offset, force)
-    rotation = Rotation.from_rotvec(x[3:]).as_matrix()
-    force_c = rotation @ force
-    return np.concatenate([force_c, rotation @ torque_re + np.cross(x[:3], force_c)])
-
-
 @dataclass
 class RigCounts:
     """What happened during a collection run."""
@@ -180,15 +161,13 @@ class CalibrationRig:
         self.config = config or RigConfig()
         self.task: Task = make_task(self.task_config)
         self.cup_law = cup_law or CupLaw.default()
-        self._spec = build_spec(self.task_config, self.task, self.cup_law, rig=True,
-                                rig_point=tuple(self.config.rig_point))
-        self.model = self._spec.compile()
-        self.data = mujoco.MjData(self.model)
-        self.ids = SceneIds.from_model(self.model, rig=True)
-        self.sensor = ForceTorqueSensor(self.task_config, self.task)
-        self._seal_A = np.asarray(self.task.seal.A)
-        self._seal_b = np.asarray(self.task.seal.b)
-        self._lip_weight = -self.task_config.cup.lip_mass * self.task_config.gravity
+        self.cup = SuctionCup(self.task_config, self.task, self.cup_law)
+        #: the rig's simulated truth: the pad on the table, the cup, the seal and the F/T sensor
+        self.scene = Scene(self.task_config, self.task, self.cup, rig=True, rig_point=tuple(self.config.rig_point),
+                           seal_check_every=self.config.seal_check_every)
+        self._spec = self.scene.spec
+        self.model, self.data, self.ids = self.scene.model, self.scene.data, self.scene.ids
+        self.sensor = self.scene.sensor
         self._contact_rotation = np.asarray(self.task.world_from_task) @ np.diag([1.0, -1.0, -1.0])
         self._contact_position = np.asarray(self.config.rig_point, dtype=np.float64)
         self._tool_from_rigid_end = np.asarray(self.task.tool_from_rigid_end)
@@ -200,9 +179,6 @@ class CalibrationRig:
         self._quat_x = np.zeros(4)
         self._contact_quat = np.zeros(4)
         mujoco.mju_mat2Quat(self._contact_quat, np.ascontiguousarray(self._contact_rotation).ravel())
-        adr = self.ids.lip_sensor_adr
-        self._lip_sensor = self.data.sensordata[adr:adr + 6]  # views bound once for the hot loop
-        self._lip_world_z = self.data.xmat[self.ids.lip_body, 6:9]
         self._commanded = self.rest.copy()
         self._seal_broken = False
 
@@ -250,22 +226,12 @@ class CalibrationRig:
 
     # ------------------------------------------------------------------ physics
     def true_contact_wrench(self) -> NDArray[np.float64]:
-        """The wrench the cup exerts on the pad (lip frame, about the lip centre), as the env reads it.
-
-        The lip sensor reads the wrench the cup's joints exert on the lip, which passes it
-        on through the seal together with its own weight.
-        """
-        wrench = self._lip_sensor.copy()
-        wrench[:3] += self._lip_weight * self._lip_world_z
-        return wrench
+        """The wrench the cup exerts on the pad (lip frame, about the lip centre), as the env reads it."""
+        return self.scene.contact_wrench()
 
     def _check_seal(self) -> None:
-        """Break the weld once the lip wrench leaves ``A W <= b`` (as the environment does)."""
-        d = self.data
-        if not d.eq_active[self.ids.seal_eq]:
-            return
-        if (self._seal_A @ self.true_contact_wrench() > self._seal_b).any():
-            d.eq_active[self.ids.seal_eq] = False
+        """Break the weld once the lip wrench leaves ``A W <= b`` (the scene's check, as in the environment)."""
+        if self.scene.check_seal():
             self._seal_broken = True
 
     def _run(self, n_steps: int) -> None:
@@ -313,18 +279,16 @@ class CalibrationRig:
         d, m = self.data, self.model
         self._command(self.neutral)
         d.qpos[:] = m.qpos0
-        adr = self.ids.cup_qpos
-        d.qpos[adr:adr + 6] = displacement_to_joints(self.neutral, self.task.cup_neutral_length)
+        self.cup.set_displacement(d.qpos, self.neutral)
         d.qvel[:] = 0.0
-        d.eq_active[self.ids.seal_eq] = True
+        self.cup.engage(True)
         self._seal_broken = False
         mujoco.mj_forward(m, d)
         self._run(self._settle_steps)
 
     def true_displacement(self) -> NDArray[np.float64]:
         """The lip's actual pose from the cup's joints (the soft weld lets it deviate)."""
-        adr = self.ids.cup_qpos
-        return joints_to_displacement(self.data.qpos[adr:adr + 6], self.task.cup_neutral_length)
+        return self.scene.cup_displacement()
 
     # ------------------------------------------------------------------ collection
     def _slipped(self, before: NDArray[np.float64], after: NDArray[np.float64]) -> bool:

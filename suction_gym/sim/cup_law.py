@@ -1,7 +1,7 @@
 """The simulated suction cup's force–deformation law, applied natively by MuJoCo.
 
 The law is a sum of MuJoCo fixed-tendon springs over the cup's six joints
-``q = (sx, sy, sz, ax, ay, az)`` (see :mod:`suction_gym.sim.cup_kinematics`). Tendon
+``q = (sx, sy, sz, ax, ay, az)`` (see :mod:`suction_gym.mechanics.cup_kinematics`). Tendon
 ``i`` has length ``L_i = c_i · q``, stiffness ``k_i >= 0`` and a dead-band spring
 length ``[lo_i, hi_i]``; MuJoCo adds the passive generalized force
 
@@ -32,12 +32,12 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from suction_gym.sim.cup_kinematics import displacement_to_joints, wrench_from_joint_forces
+from suction_gym.mechanics.cup_kinematics import displacement_to_joints, wrench_from_joint_forces
 
 #: The committed law, written by ``scripts/fit_cup_law.py``.
 DEFAULT_PARAMS_PATH = Path(__file__).with_name("cup_law_params.json")
 
-#: Joint order of the coefficient vectors, as in :mod:`suction_gym.sim.cup_kinematics`.
+#: Joint order of the coefficient vectors, as in :mod:`suction_gym.mechanics.cup_kinematics`.
 JOINT_ORDER = ("sx", "sy", "sz", "ax", "ay", "az")
 
 _TOP_KEYS = {"format", "neutral_length", "torsion", "tendons", "metadata"}

@@ -5,24 +5,13 @@ Bodies (world coordinates; the task frame is the world turned about z for "ccw")
 * ``table``: a plane whose height a perturbation shifts (``table_z_offset``);
 * ``block``: a free box on the table, its frame at its centre, axes of the task frame;
 * ``pad``: the seal surface on the block's top at the cup's attachment point; the
-  ``pad_thickness`` perturbation raises it and softens the seal weld (the foam);
+  ``pad_thickness`` perturbation raises it (and the cup softens its seal weld: the foam);
 * ``wrist``: the robot's wrist, a mocap body (the tool frame, z pointing down);
-* ``cup_mount``: the F/T sensor's tool side and the rigid adaptor, fixed to the wrist;
-* ``cup_lip``: the cup's lip on 3 slide + 3 hinge joints about the lip centre
-  (:mod:`suction_gym.sim.cup_kinematics`), held by the fitted cup law
-  (:mod:`suction_gym.sim.cup_law`, fixed tendons that MuJoCo applies at every physics
-  step), and welded to the pad by the seal (a soft weld the environment deactivates
-  when the seal's limits are exceeded).
-
-With ``task.effector == "point_finger"`` the cup is replaced by a rigid point finger:
-
-* ``finger``: a body where the cup's lip would be, on 3 stiff slide joints (the tip's
-  deflection, ``FingerConfig.stiffness`` per axis, no rotation), carrying a
-  hemispherical tip (a sphere geom touching the lip plane) that collides with the
-  block only, through an explicit contact pair with the finger's friction. No seal, no
-  cup law: it can push and rub but not pull. The F/T sensor sits where it sits for the
-  cup, and the finger carries the lip's mass at the lip's place, so the sensor's
-  weight compensation is the same.
+* ``cup_mount``: the F/T sensor's tool side and the rigid adaptor, fixed to the wrist,
+  with the F/T sensor (``ft_force``, ``ft_torque``) at its origin;
+* the effector below the mount, added by its class (:mod:`suction_gym.sim.effectors`):
+  the suction cup's lip on its six joints, held by the fitted cup law and welded to
+  the pad by the seal, or the rigid point finger.
 
 In the calibration rig (``rig=True``) the pad is fixed to the table at a calibrated
 point and there is no block.
@@ -35,18 +24,19 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from suction_gym.sim.cup_law import CupLaw
+from suction_gym.sim.effectors import Effector, add_wrench_sensors
 from suction_gym.tasks import Task, TaskConfig
-
-CUP_JOINTS = ("cup_sx", "cup_sy", "cup_sz", "cup_ax", "cup_ay", "cup_az")
-FINGER_JOINTS = ("finger_sx", "finger_sy", "finger_sz")
-SENSORS = ("ft_force", "ft_torque", "lip_force", "lip_torque")
-FINGER_SENSORS = ("ft_force", "ft_torque", "tip_force", "tip_torque")
 
 
 @dataclass(frozen=True)
 class SceneIds:
-    """Indices into the compiled model that the environment reads every step."""
+    """Indices into the compiled model that the scene reads every step.
+
+    ``effector_body`` is the effector's contact body (the cup's lip, the finger's tip),
+    ``effector_qpos`` / ``effector_qvel`` the address of its first joint, and
+    ``contact_sensor_adr`` that of its contact wrench sensors; ``seal_eq`` is the seal
+    weld, -1 when the effector has none; ``block_*`` are -1 in the calibration rig.
+    """
 
     block_body: int
     block_geom: int
@@ -54,21 +44,18 @@ class SceneIds:
     pad_body: int
     pad_geom: int
     wrist_mocap: int
-    lip_body: int
+    effector_body: int
     mount_body: int
     seal_eq: int
     block_qpos: int
     block_qvel: int
-    cup_qpos: int
-    cup_qvel: int
+    effector_qpos: int
+    effector_qvel: int
     ft_sensor_adr: int
-    lip_sensor_adr: int
-    cup_tendons: tuple[int, ...]
-    effector: str = "suction_cup"
-    finger_pair: int = -1
+    contact_sensor_adr: int
 
     @classmethod
-    def from_model(cls, model: mujoco.MjModel, rig: bool = False) -> SceneIds:
+    def from_model(cls, model: mujoco.MjModel, effector: Effector, rig: bool = False) -> SceneIds:
         """Look the names up once, after compiling."""
 
         def body(name: str) -> int:
@@ -82,13 +69,7 @@ class SceneIds:
             return int(model.sensor_adr[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SENSOR, name)])
 
         block_qpos, block_qvel = (-1, -1) if rig else joint_adr("block_free")
-        finger = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "finger") >= 0
-        # the point finger's slides take the cup joints' place (its first three)
-        cup_qpos, cup_qvel = joint_adr(FINGER_JOINTS[0] if finger else CUP_JOINTS[0])
-        tendons = tuple(
-            i for i in range(model.ntendon)
-            if mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_TENDON, i).startswith("cup")
-        )
+        effector_qpos, effector_qvel = joint_adr(effector.first_joint)
         return cls(
             block_body=body("block") if not rig else -1,
             block_geom=mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "block_geom") if not rig else -1,
@@ -96,18 +77,15 @@ class SceneIds:
             pad_body=body("pad"),
             pad_geom=mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "pad_geom"),
             wrist_mocap=int(model.body_mocapid[body("wrist")]),
-            lip_body=body("finger" if finger else "cup_lip"),
+            effector_body=body(effector.body),
             mount_body=body("cup_mount"),
             seal_eq=mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_EQUALITY, "seal"),
             block_qpos=block_qpos,
             block_qvel=block_qvel,
-            cup_qpos=cup_qpos,
-            cup_qvel=cup_qvel,
+            effector_qpos=effector_qpos,
+            effector_qvel=effector_qvel,
             ft_sensor_adr=sensor_adr("ft_force"),
-            lip_sensor_adr=sensor_adr("tip_force" if finger else "lip_force"),
-            cup_tendons=tendons,
-            effector="point_finger" if finger else "suction_cup",
-            finger_pair=mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_PAIR, "finger_block") if finger else -1,
+            contact_sensor_adr=sensor_adr(f"{effector.contact_sensor}_force"),
         )
 
 
@@ -120,7 +98,7 @@ def _quat_from_matrix(rotation: np.ndarray) -> np.ndarray:
 def build_spec(
     config: TaskConfig,
     task: Task,
-    cup_law: CupLaw,
+    effector: Effector,
     rig: bool = False,
     rig_point: tuple[float, float, float] = (0.0, 0.0, 0.0),
 ) -> mujoco.MjSpec:
@@ -187,66 +165,7 @@ def build_spec(
                    pos=[0, 0, cup.adaptor_length / 2], mass=cup.mount_mass, rgba=[0.3, 0.3, 0.35, 1.0],
                    contype=0, conaffinity=0)
     mount.add_site(name="ft_site", size=[0.003] * 3)
-    if task.effector == "point_finger" and not rig:
-        _add_point_finger(spec, config, task, mount)
-        return spec
-    lip = mount.add_body(name="cup_lip", pos=[0.0, 0.0, cup.adaptor_length + cup.neutral_length])
-    for name, kind, axis in (
-        ("cup_sx", mujoco.mjtJoint.mjJNT_SLIDE, [1, 0, 0]),
-        ("cup_sy", mujoco.mjtJoint.mjJNT_SLIDE, [0, 1, 0]),
-        ("cup_sz", mujoco.mjtJoint.mjJNT_SLIDE, [0, 0, 1]),
-        ("cup_ax", mujoco.mjtJoint.mjJNT_HINGE, [1, 0, 0]),
-        ("cup_ay", mujoco.mjtJoint.mjJNT_HINGE, [0, 1, 0]),
-        ("cup_az", mujoco.mjtJoint.mjJNT_HINGE, [0, 0, 1]),
-    ):
-        is_slide = kind == mujoco.mjtJoint.mjJNT_SLIDE
-        lip.add_joint(name=name, type=kind, axis=axis,
-                      damping=cup.linear_damping if is_slide else cup.angular_damping,
-                      armature=cup.linear_armature if is_slide else cup.angular_armature)
-    lip.add_geom(name="lip", type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[cup.lip_radius, 0.0015, 0],
-                 pos=[0, 0, -0.0015], mass=cup.lip_mass, rgba=[0.15, 0.45, 0.85, 1.0], contype=0, conaffinity=0)
-    lip.add_geom(name="bellows", type=mujoco.mjtGeom.mjGEOM_CYLINDER,
-                 size=[cup.lip_radius * 0.75, cup.neutral_length / 2, 0], pos=[0, 0, -cup.neutral_length / 2],
-                 mass=0.0, rgba=[0.2, 0.55, 0.9, 0.8], contype=0, conaffinity=0)
-    lip.add_site(name="lip_site", size=[0.002] * 3)
-    cup_law.add_to_spec(spec, list(CUP_JOINTS), name_prefix="cup")
-
-    # the seal: a soft weld of the lip onto the pad, the contact frame's z into the object
-    spec.add_equality(name="seal", type=mujoco.mjtEq.mjEQ_WELD, objtype=mujoco.mjtObj.mjOBJ_BODY,
-                      name1="cup_lip", name2="pad", solref=list(config.seal.solref),
-                      # anchor at the pad's origin; relative pose zero: take it from qpos0 (engaged)
-                      data=np.array([0.0] * 10 + [1.0, 0.0]),
-                      solimp=list(config.seal.solimp))
-
-    _add_wrench_sensors(spec, "ft", "ft_site")
-    _add_wrench_sensors(spec, "lip", "lip_site")
+    effector.add_to_spec(spec, mount)
+    add_wrench_sensors(spec, "ft", "ft_site")
+    effector.add_sensors(spec)
     return spec
-
-
-def _add_wrench_sensors(spec: mujoco.MjSpec, prefix: str, site: str) -> None:
-    """A force and a torque sensor (``{prefix}_force``, ``{prefix}_torque``) at a site."""
-    spec.add_sensor(name=f"{prefix}_force", type=mujoco.mjtSensor.mjSENS_FORCE, objtype=mujoco.mjtObj.mjOBJ_SITE,
-                    objname=site)
-    spec.add_sensor(name=f"{prefix}_torque", type=mujoco.mjtSensor.mjSENS_TORQUE, objtype=mujoco.mjtObj.mjOBJ_SITE,
-                    objname=site)
-
-
-def _add_point_finger(spec: mujoco.MjSpec, config: TaskConfig, task: Task, mount: mujoco.MjsBody) -> None:
-    """The rigid point finger in the cup's place (see the module docstring), and its sensors."""
-    cup, finger = config.cup, config.finger
-    # the tip's frame where the lip's would be: the tip touches the lip plane at its origin
-    tip = mount.add_body(name="finger", pos=[0.0, 0.0, cup.adaptor_length + cup.neutral_length])
-    for name, axis in zip(FINGER_JOINTS, ([1, 0, 0], [0, 1, 0], [0, 0, 1]), strict=True):
-        tip.add_joint(name=name, type=mujoco.mjtJoint.mjJNT_SLIDE, axis=axis, stiffness=[finger.stiffness, 0.0, 0.0],
-                      damping=finger.damping, armature=finger.armature)
-    tip.add_geom(name="finger_tip", type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[finger.radius, 0, 0],
-                 pos=[0.0, 0.0, -finger.radius], mass=0.0, rgba=[0.75, 0.2, 0.2, 1.0], contype=0, conaffinity=0)
-    # the lip's mass at the lip's place: the F/T sensor's weight compensation holds unchanged
-    tip.add_geom(name="finger_mass", type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[0.0015, 0, 0],
-                 pos=[0.0, 0.0, -0.0015], mass=cup.lip_mass, rgba=[0.75, 0.2, 0.2, 1.0], contype=0, conaffinity=0)
-    tip.add_site(name="tip_site", size=[0.002] * 3)
-    mu = task.finger_friction
-    spec.add_pair(name="finger_block", geomname1="finger_tip", geomname2="block_geom", condim=3,
-                  friction=[mu, mu, 0.005, 0.0001, 0.0001], solref=list(finger.solref), solimp=list(finger.solimp))
-    _add_wrench_sensors(spec, "ft", "ft_site")
-    _add_wrench_sensors(spec, "tip", "tip_site")

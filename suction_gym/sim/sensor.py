@@ -11,7 +11,6 @@ from numpy.typing import NDArray
 from suction_gym.tasks import Task, TaskConfig
 
 if TYPE_CHECKING:
-    from suction_gym.perturbations import Perturbation
     from suction_gym.sim.model_builder import SceneIds
 
 
@@ -21,7 +20,8 @@ class ForceTorqueSensor:
     The reading is the wrench the cup exerts on the robot about the tool origin, as an
     ATI sensor reports it after tool-weight compensation: the nominal weight of the
     mount and the lip (at their rest positions) is removed, then the bias is added and
-    Gaussian noise drawn from the environment's generator.
+    Gaussian noise drawn from the environment's generator. The ``ft_bias`` and
+    ``ft_noise_std`` perturbations set the last two (:mod:`suction_gym.perturbations`).
     """
 
     def __init__(self, config: TaskConfig, task: Task) -> None:
@@ -37,13 +37,21 @@ class ForceTorqueSensor:
         self._std = self._default_std.copy()
         self._bias = self._default_bias.copy()
 
-    def set_perturbation(self, p: Perturbation) -> None:
-        """Use the episode's bias and noise."""
-        self._bias = self._default_bias + np.asarray(p.ft_bias)
-        if p.ft_noise_std is None:
+    def set_bias(self, offset: tuple[float, ...]) -> None:
+        """Add the episode's bias ``offset`` (N, N m) to the preset's (``ft_bias``)."""
+        self._bias = self._default_bias + np.asarray(offset)
+
+    def set_noise_std(self, std: tuple[float, ...] | None) -> None:
+        """The episode's noise std (force N, torque N m); None keeps the preset's (``ft_noise_std``)."""
+        if std is None:
             self._std = self._default_std.copy()
         else:
-            self._std = np.repeat(np.asarray(p.ft_noise_std, dtype=np.float64), 3)
+            self._std = np.repeat(np.asarray(std, dtype=np.float64), 3)
+
+    @property
+    def noise_std(self) -> NDArray[np.float64]:
+        """Per-axis noise std of one reading (Fx, Fy, Fz in N, Tx, Ty, Tz in N m)."""
+        return self._std.copy()
 
     def true_wrench(self, data: mujoco.MjData, ids: SceneIds) -> NDArray[np.float64]:
         """Noise-free compensated reading: the cup's wrench on the robot, tool frame."""

@@ -152,7 +152,7 @@ class TwinRobot:
             self._steps += 1
             self.sim_time += m.opt.timestep
             if self._steps % self._check_every == 0:
-                self.sim._check_seal()
+                self.sim.scene.check_seal()
         self._robot_p, self._robot_q = new_p.copy(), new_q.copy()
         if self.vacuum_on and not self.sealed:
             self._try_engage()
@@ -165,7 +165,7 @@ class TwinRobot:
     def _lip_on_pad(self) -> Pose:
         """The lip's pose relative to the pad."""
         d, ids = self.data, self.ids
-        lip = Pose(d.xpos[ids.lip_body].copy(), matrix_to_quat(d.xmat[ids.lip_body].reshape(3, 3)))
+        lip = Pose(d.xpos[ids.effector_body].copy(), matrix_to_quat(d.xmat[ids.effector_body].reshape(3, 3)))
         pad = Pose(d.xpos[ids.pad_body].copy(), matrix_to_quat(d.xmat[ids.pad_body].reshape(3, 3)))
         return pad.inverse() * lip
 
@@ -180,16 +180,7 @@ class TwinRobot:
     def reset_scene(self) -> None:
         """Put the block back flat on the table and the cup at rest, the wrist where it is."""
         with self.lock:
-            sim, ids = self.sim, self.ids
-            p = sim.perturbation
-            qpos = sim.init_qpos.copy()
-            qpos[ids.block_qpos + 2] += p.table_z_offset
-            qpos[ids.cup_qpos:ids.cup_qpos + 6] = 0.0
-            self.data.qpos[:] = qpos
-            self.data.qvel[:] = 0.0
-            self.data.eq_active[ids.seal_eq] = False
-            mujoco.mj_forward(self.model, self.data)
-            sim._edge_start_list = sim._edge_points_world().tolist()
+            self.sim.scene.place(wrist=False, engage=False)
 
     # ------------------------------------------------------------------ what the sensor and the tests see
     def tool_wrench(self) -> Array:
@@ -213,18 +204,13 @@ class TwinRobot:
     def wrist_pose_task(self) -> tuple[Array, Array]:
         """The wrist pose in the task frame (as the sim's observation has it)."""
         with self.lock:
-            return self.sim._wrist_pose_task()
+            return self.sim.scene.wrist_pose_task()
 
     def true_wrench(self) -> Array:
         """The sim's noise-free compensated reading (what the observation should approximate)."""
         with self.lock:
-            return self.sim._sensor.true_wrench(self.data, self.ids)
+            return self.sim.scene.ft_wrench()
 
     def noise_std(self) -> Array:
         """The simulated F/T noise (N, N m per axis), the perturbation's if it sets one."""
-        sensor = self.sim.config.sensor
-        std = np.array([sensor.force_noise_std] * 3 + [sensor.torque_noise_std] * 3)
-        p = self.sim.perturbation
-        if p.ft_noise_std is not None:
-            std = np.repeat(np.asarray(p.ft_noise_std, dtype=np.float64), 3)
-        return std
+        return self.sim.scene.sensor.noise_std

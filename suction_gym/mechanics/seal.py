@@ -23,6 +23,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from suction_gym.mechanics.contact import octagon_directions
+
 
 @dataclass(frozen=True)
 class SealLimits:
@@ -44,11 +46,6 @@ class SealLimits:
         return self.margin(wrench) >= 0.0
 
 
-def _octagon_directions() -> NDArray[np.float64]:
-    angles = np.arange(1, 9) * np.pi / 4.0
-    return np.stack([np.sin(angles), np.cos(angles)], axis=1)
-
-
 def ring_seal_limits(vacuum_force: float, lip_radius: float, friction: float) -> SealLimits:
     """Build the ring-of-contacts seal limits (see the module docstring)."""
     if vacuum_force <= 0 or lip_radius <= 0 or friction <= 0:
@@ -62,10 +59,10 @@ def ring_seal_limits(vacuum_force: float, lip_radius: float, friction: float) ->
     rows: list[NDArray[np.float64]] = []
     # pull limit: -Fz <= F_vac
     rows.append(np.array([0.0, 0.0, -1.0, 0.0, 0.0, 0.0]))
-    for d in _octagon_directions():
+    for d in octagon_directions():
         # shear: d . (Fx, Fy) / apothem <= mu (Fz + F_vac)  ->  d.F/(mu apothem) - Fz <= F_vac
         rows.append(np.array([d[0] / (friction * apothem), d[1] / (friction * apothem), -1.0, 0, 0, 0]))
-    for d in _octagon_directions():
+    for d in octagon_directions():
         # bending: d . (tx, ty) / apothem <= r (Fz + F_vac) / 2
         scale = 2.0 / (lip_radius * apothem)
         rows.append(np.array([0.0, 0.0, -1.0, d[0] * scale, d[1] * scale, 0.0]))

@@ -1,0 +1,369 @@
+"""The simulated scene: the one owner of the simulated truth (dm_control's ``Physics``).
+
+A :class:`Scene` holds the compiled model, its data, the ids it reads, the nominal
+values the perturbations start from, the effector on the wrist and the F/T sensor. It
+applies a :class:`~suction_gym.perturbations.Perturbation` (each key acts through
+:data:`~suction_gym.perturbations.PERTURBATION_SPECS`), places the scene for a reset,
+moves the wrist and steps the physics with the seal checked, and answers the truth
+through named accessors: wrist pose in the task frame, block tilt, pivot-edge points,
+slip and lift, the effector's contact wrench and seal, the cup's displacement and bend,
+the F/T reading. The environment (:class:`~suction_gym.envs.block_tilt_v0.BlockTiltEnv`,
+the ``Task`` side: observation, reward, episode logic), the calibration rig and the
+hardware twin all step and read the scene through these methods.
+"""
+
+from __future__ import annotations
+
+import math
+
+import mujoco
+import numpy as np
+from numpy.typing import NDArray
+
+from suction_gym.config import ConfigError
+from suction_gym.perturbations import PERTURBATION_SPECS, Perturbation
+from suction_gym.sim.effectors import Effector
+from suction_gym.sim.model_builder import SceneIds, build_spec
+from suction_gym.sim.sensor import ForceTorqueSensor
+from suction_gym.tasks import Task, TaskConfig
+
+Array = NDArray[np.float64]
+
+
+class Scene:
+    """The block-tilt scene (or the calibration rig's, ``rig=True``) and its truth.
+
+    Args:
+        config: the preset the model is built from.
+        task: its nominal task (geometry, frames, start pose).
+        effector: what the wrist carries (:func:`~suction_gym.sim.effectors.make_effector`).
+        rig: build the calibration rig instead (pad on the table, no block).
+        rig_point: the rig's pad position on the table, m (world).
+        seal_check_every: physics steps between seal checks (the preset's by default).
+    """
+
+    def __init__(
+        self,
+        config: TaskConfig,
+        task: Task,
+        effector: Effector,
+        *,
+        rig: bool = False,
+        rig_point: tuple[float, float, float] = (0.0, 0.0, 0.0),
+        seal_check_every: int | None = None,
+    ) -> None:
+        self.config = config
+        self.task = task
+        self.effector = effector
+        self.rig = rig
+        self.spec = build_spec(config, task, effector, rig=rig, rig_point=rig_point)
+        self.model = self.spec.compile()
+        self.data = mujoco.MjData(self.model)
+        self.ids = SceneIds.from_model(self.model, effector, rig=rig)
+        self.sensor = ForceTorqueSensor(config, task)
+        effector.bind(self)
+        self.init_qpos = self.data.qpos.copy()
+        m, ids = self.model, self.ids
+        self._nominal_table_pos = m.geom_pos[ids.table_geom].copy()
+        self._nominal_table_friction = m.geom_friction[ids.table_geom].copy()
+        self._nominal_pad_pos = m.body_pos[ids.pad_body].copy()
+        self._nominal_pad_size = m.geom_size[ids.pad_geom].copy()
+        if not rig:
+            self._nominal_block_mass = float(m.body_mass[ids.block_body])
+            self._nominal_block_inertia = m.body_inertia[ids.block_body].copy()
+            self._nominal_block_friction = m.geom_friction[ids.block_geom].copy()
+        self.perturbation = Perturbation()
+        self.seal_broke = False  # the seal broke since the last place()
+        self.edge_start: list[list[float]] = [[0.0] * 3, [0.0] * 3]
+        self.world_from_task = np.asarray(task.world_from_task)
+        self._frame_quat = np.zeros(4)
+        mujoco.mju_mat2Quat(self._frame_quat, np.ascontiguousarray(self.world_from_task).ravel())
+        self._frame_quat_inverse = self._frame_quat * np.array([1.0, -1.0, -1.0, -1.0])
+        self._edge_object = np.asarray(task.edge_points_object)
+        if not rig:
+            self._block_table_pair = {(ids.block_geom, ids.table_geom), (ids.table_geom, ids.block_geom)}
+        control = config.control
+        self.check_every = max(1, control.seal_check_every if seal_check_every is None else seal_check_every)
+        self.frame_skip = int(round(control.period / control.timestep))
+        self._plan_motion()
+        # views into mjData, bound once: the hot loop reads them every few physics steps
+        mocap = ids.wrist_mocap
+        self._mocap_pos = self.data.mocap_pos[mocap]
+        self._mocap_quat = self.data.mocap_quat[mocap]
+        self._quat_buffer = np.zeros(4)
+        self._x_axis = np.array([1.0, 0.0, 0.0])
+
+    def _plan_motion(self) -> None:
+        """The wrist's set-points within one control period: (fraction of the motion, physics steps)."""
+        control = self.config.control
+        n_move = max(1, int(round(control.motion_fraction * self.frame_skip)))
+        interpolate_every = self.effector.interpolate_every
+        self._motion_chunks: list[tuple[float, int]] = []
+        for start in range(0, n_move, interpolate_every):
+            chunk = min(interpolate_every, n_move - start)
+            fraction = (start + chunk) / n_move
+            if control.motion_profile == "smoothstep":
+                fraction = fraction * fraction * (3.0 - 2.0 * fraction)
+            elif control.motion_profile != "linear":
+                raise ConfigError(f"control.motion_profile must be 'linear' or 'smoothstep', got "
+                                  f"{control.motion_profile!r}")
+            self._motion_chunks.append((fraction, chunk))
+        self._chunk_fractions = np.array([fraction for fraction, _ in self._motion_chunks])
+
+    # ------------------------------------------------------------------ perturbations (the modders)
+    def apply(self, perturbation: Perturbation) -> None:
+        """Write one episode's true values into the model and the sensor, from the nominal ones.
+
+        Every key acts through its declaration in :data:`~suction_gym.perturbations.PERTURBATION_SPECS`.
+        A refused value (the point finger has no pad) raises before the model changes.
+        """
+        self.effector.validate(perturbation)  # refuses what it cannot model, before anything changes
+        for spec in PERTURBATION_SPECS.values():
+            value = getattr(perturbation, spec.name)
+            if spec.scene is not None:
+                spec.scene(self, value)
+            if spec.sensor is not None:
+                spec.sensor(self.sensor, value)
+        self.perturbation = perturbation
+        # masses changed: refresh the derived constants (the effector restores what it must keep)
+        mujoco.mj_setConst(self.model, self.data)
+        self.effector.after_set_const()
+
+    def set_table_offset(self, offset: float) -> None:
+        """The table ``offset`` m higher than nominal (``table_z_offset``)."""
+        self.model.geom_pos[self.ids.table_geom] = self._nominal_table_pos + np.array([0.0, 0.0, offset])
+
+    def set_pad(self, thickness: float) -> None:
+        """A foam pad of ``thickness`` m on the block's top: the seal surface rises (``pad_thickness``)."""
+        m, ids = self.model, self.ids
+        self.effector.set_pad(thickness)
+        m.body_pos[ids.pad_body] = self._nominal_pad_pos + np.array([0.0, 0.0, thickness])
+        size = self._nominal_pad_size.copy()
+        size[1] = max(thickness / 2.0, 1e-4)
+        m.geom_size[ids.pad_geom] = size
+        m.geom_pos[ids.pad_geom] = np.array([0.0, 0.0, -size[1]])
+
+    def scale_block_mass(self, scale: float) -> None:
+        """The block's mass and inertia times ``scale`` (``mass_scale``)."""
+        if self.rig:
+            return
+        m, ids = self.model, self.ids
+        m.body_mass[ids.block_body] = self._nominal_block_mass * scale
+        m.body_inertia[ids.block_body] = self._nominal_block_inertia * scale
+
+    def set_friction(self, mu: float | None) -> None:
+        """Block and table friction ``mu`` (None: nominal) (``friction``)."""
+        m, ids = self.model, self.ids
+        geoms = [(ids.table_geom, self._nominal_table_friction)]
+        if not self.rig:
+            geoms.insert(0, (ids.block_geom, self._nominal_block_friction))
+        for geom, nominal in geoms:
+            friction = nominal.copy()
+            if mu is not None:
+                friction[0] = mu
+            m.geom_friction[geom] = friction
+
+    @property
+    def table_height(self) -> float:
+        """The true table-top height in the task frame, m (the nominal is 0)."""
+        return self.perturbation.table_z_offset
+
+    # ------------------------------------------------------------------ reset
+    def place(self, *, wrist: bool = True, engage: bool = True) -> None:
+        """Put the block flat on the (true) table and the effector on it, for the current perturbation.
+
+        ``engage``: the effector sealed on the block, compressed (or stretched) by the
+        table error, as the robot believes the nominal table (the instant start);
+        otherwise at rest with the seal off. ``wrist``: the wrist at its nominal start,
+        raised by the pad's thickness; otherwise where it is. Records the pivot edge's
+        start for :meth:`edge_slip`.
+        """
+        p = self.perturbation
+        d, ids = self.data, self.ids
+        qpos = self.init_qpos.copy()
+        if not self.rig:
+            qpos[ids.block_qpos + 2] += p.table_z_offset
+        self.effector.place(qpos, p.table_z_offset, loaded=engage)
+        d.qpos[:] = qpos
+        d.qvel[:] = 0.0
+        mujoco.mj_forward(self.model, d)
+        if wrist:
+            d.mocap_pos[ids.wrist_mocap] = self.world_from_task @ self.task.initial_wrist_position + np.array(
+                [0.0, 0.0, p.pad_thickness]
+            )
+            d.mocap_quat[ids.wrist_mocap] = self.task_to_world_quat(self.task.initial_wrist_quat)
+        self.effector.engage(engage)
+        self.seal_broke = False
+        self.mark_edge_start()
+
+    def settle(self, seconds: float) -> None:
+        """Run the physics for ``seconds`` with the wrist still, then record the pivot edge's start."""
+        self.run(int(round(seconds / self.model.opt.timestep)))
+        mujoco.mj_forward(self.model, self.data)
+        self.mark_edge_start()
+
+    def mark_edge_start(self) -> None:
+        """The pivot edge's current points become the reference of :meth:`edge_slip`."""
+        if not self.rig:
+            self.edge_start = self.edge_points_world().tolist()
+
+    # ------------------------------------------------------------------ stepping
+    def check_seal(self) -> bool:
+        """Break the seal for good once its limits are exceeded; True when it broke just now."""
+        if self.effector.check_seal():
+            self.seal_broke = True
+            return True
+        return False
+
+    def run(self, n_steps: int, done: int = 0) -> None:
+        """Step the physics ``n_steps`` with the wrist still, checking the seal every few steps.
+
+        ``done``: physics steps already run in this period (keeps the checks on their grid).
+        """
+        check_every = self.check_every
+        while n_steps > 0:
+            chunk = min(n_steps, check_every - done % check_every)
+            mujoco.mj_step(self.model, self.data, nstep=chunk)
+            n_steps -= chunk
+            done += chunk
+            self.check_seal()
+
+    def move_wrist(self, delta_position: Array, delta_rotvec: Array) -> None:
+        """Move the mocap wrist by the world-frame increment over one control period.
+
+        By default at constant velocity over the whole period, as a robot streaming
+        set-points does: a steady command moves the wrist without accelerations, which
+        keeps the tilt quasi-static as the paper assumes. The set-point is updated every
+        ``interpolate_every`` physics steps (the effector's: 10 ms for the cup), smooth
+        for the cup and cheap enough that the environment adds little over raw physics.
+        """
+        model, d = self.model, self.data
+        mocap_pos, mocap_quat = self._mocap_pos, self._mocap_quat
+        start_quat = mocap_quat.copy()
+        positions = mocap_pos + self._chunk_fractions[:, None] * delta_position
+        angle = math.sqrt(float(delta_rotvec @ delta_rotvec))
+        axis = delta_rotvec / angle if angle > 0 else self._x_axis
+        quat_step = self._quat_buffer
+        check_every, check_seal = self.check_every, self.check_seal
+        effector = self.effector
+        done = 0
+        for (fraction, chunk), position in zip(self._motion_chunks, positions, strict=True):
+            token = effector.begin_setpoint()
+            mocap_pos[:] = position
+            mujoco.mju_axisAngle2Quat(quat_step, axis, fraction * angle)
+            mujoco.mju_mulQuat(mocap_quat, quat_step, start_quat)
+            effector.end_setpoint(token)
+            mujoco.mj_step(model, d, nstep=chunk)
+            done += chunk
+            if done % check_every == 0:
+                check_seal()
+        self.run(self.frame_skip - done, done)
+
+    # ------------------------------------------------------------------ frames
+    def task_to_world_quat(self, quat_task: Array) -> Array:
+        """A task-frame orientation (w, x, y, z) in the world."""
+        out = np.zeros(4)
+        mujoco.mju_mulQuat(out, self._frame_quat, np.asarray(quat_task, dtype=np.float64))
+        return out
+
+    def wrist_pose_task(self) -> tuple[Array, Array]:
+        """Wrist (tool frame) position and orientation in the task frame, quaternion in the tool-down hemisphere."""
+        position = self.world_from_task.T @ self._mocap_pos
+        quat = np.zeros(4)
+        mujoco.mju_mulQuat(quat, self._frame_quat_inverse, self._mocap_quat)
+        if quat[1] < 0.0:  # dot product with TOOL_DOWN_QUAT = (0, 1, 0, 0)
+            quat = -quat
+        return position, quat
+
+    # ------------------------------------------------------------------ the block
+    def block_rotation_task(self) -> Array:
+        """The block's rotation in the task frame (task_from_block)."""
+        world_from_block = self.data.xmat[self.ids.block_body].reshape(3, 3)
+        return self.world_from_task.T @ world_from_block
+
+    def object_angle(self) -> float:
+        """True tilt of the block about the pivot edge (task +y), rad."""
+        rotation = self.block_rotation_task()
+        return float(np.arctan2(-rotation[2, 0], rotation[0, 0]))
+
+    def tilt(self) -> tuple[float, float]:
+        """(tilt about task +y, angle between the block's y axis and the task's), rad; scalar Python."""
+        # world_from_task is a rotation about z by 0 or pi: rows 0 and 1 of the task-frame
+        # rotation flip sign with the frame; row 2 does not
+        r = self.data.xmat[self.ids.block_body].tolist()
+        sign = self.world_from_task[0, 0]
+        r00, r20, r11 = sign * r[0], r[6], sign * r[4]
+        return math.atan2(-r20, r00), math.acos(max(-1.0, min(1.0, r11)))
+
+    def edge_points_world(self) -> Array:
+        """The pivot edge's two ends in the world (2 x 3), m."""
+        d, body = self.data, self.ids.block_body
+        world_from_block = d.xmat[body].reshape(3, 3)
+        return d.xpos[body] + self._edge_object @ world_from_block.T
+
+    def edge_slip(self, edge: list[list[float]]) -> float:
+        """Largest horizontal travel of an edge end since :meth:`mark_edge_start`, m."""
+        start = self.edge_start
+        return max(math.hypot(edge[k][0] - start[k][0], edge[k][1] - start[k][1]) for k in (0, 1))
+
+    def edge_lift(self, edge: list[list[float]]) -> float:
+        """Height of the lower edge end above the true table, m."""
+        return min(edge[0][2], edge[1][2]) - self.table_height
+
+    def edge_normal_forces(self, edge_world: list[list[float]]) -> Array:
+        """Normal force of the table on each end of the pivot edge, N.
+
+        Reads the contacts' normal rows of ``efc_force`` (elliptic cones: the first row
+        of a contact is its normal force) for the block-table contacts within 1 cm of
+        an edge end. Scalar Python: a handful of contacts, cheaper than numpy calls.
+        """
+        d = self.data
+        forces = [0.0, 0.0]
+        if d.ncon == 0:
+            return np.zeros(2)
+        contacts = d.contact
+        pair = self._block_table_pair
+        efc_force = d.efc_force
+        for geoms, position, address in zip(
+            contacts.geom.tolist(), contacts.pos.tolist(), contacts.efc_address.tolist(), strict=True
+        ):
+            if address < 0 or (geoms[0], geoms[1]) not in pair:
+                continue
+            best, best_distance = 0, np.inf
+            for k, point in enumerate(edge_world):
+                distance = ((position[0] - point[0]) ** 2 + (position[1] - point[1]) ** 2
+                            + (position[2] - point[2]) ** 2)
+                if distance < best_distance:
+                    best, best_distance = k, distance
+            if best_distance <= 1e-4:
+                forces[best] += float(efc_force[address])
+        return np.array(forces)
+
+    # ------------------------------------------------------------------ the effector and the sensor
+    def contact_wrench(self) -> Array:
+        """The effector's wrench on the object at its contact point, its axes (Fz > 0 pushes)."""
+        return self.effector.contact_wrench()
+
+    def sealed(self) -> bool:
+        """Whether the effector holds the object by suction now."""
+        return self.effector.sealed()
+
+    def seal_margin(self, wrench: Array) -> float:
+        """The seal's normalised slack for ``wrench`` (1 unloaded, 0 at the break; ``-inf`` unsealed)."""
+        return self.effector.seal_margin(wrench)
+
+    def cup_displacement(self) -> Array | None:
+        """The cup's true displacement X (rigid end in the contact frame); None without a cup."""
+        return self.effector.displacement()
+
+    def cup_bend(self) -> float:
+        """The cup's true bend, rad (0 without a cup)."""
+        return self.effector.bend()
+
+    def ft_wrench(self) -> Array:
+        """The noise-free, weight-compensated F/T reading: the effector's wrench on the robot, tool frame."""
+        return self.sensor.true_wrench(self.data, self.ids)
+
+    def read_ft(self, rng: np.random.Generator) -> Array:
+        """One F/T reading: compensated wrench plus the episode's bias and noise (drawn from ``rng``)."""
+        return self.sensor.read(self.data, self.ids, rng)
