@@ -51,18 +51,19 @@ class RigConfig:
     Attributes:
         n_samples: accepted samples to collect.
         seed: seeds the pose sampling and the sensor noise.
-        pz_range: rigid-end z in the contact frame (m); the real data's range, from
-            13 mm of extension to 1.9 mm of compression about the 8.9 mm neutral.
+        pz_range: rigid-end z in the contact frame (m); the real data's range
+            (``docs/simulation.md``).
         lateral_max: |px|, |py| bound (m), uniform.
         max_bend_deg: largest bend, about a random horizontal axis of the contact
             frame (through the lip centre), uniform in angle.
         max_twist: |rz| bound (rad): the cup is nearly torsion-stiff, as on the real rig.
-        translation_only_fraction: share of pure translations (the real data: 40 %).
+        translation_only_fraction: share of pure translations (the real data's share:
+            ``docs/simulation.md``).
         move_time: s for each smooth move (smoothstep in X).
         settle_time: s of stillness before a reading.
         average_samples: consecutive 1 kHz readings averaged per measurement.
-        neutral_pz: rigid-end z at the neutral pose (m): a stretch of about 2 mm,
-            so a lip that let go reads about 3 N less than a sealed one.
+        neutral_pz: rigid-end z at the neutral pose (m): a stretch, so that a lip
+            that let go reads differently from a sealed one (``docs/simulation.md``).
         slip_force_threshold / slip_torque_threshold: per-axis limits (N, N m) on the
             change of the neutral wrench across a move.
         rig_point: the pad's position on the table (m, world).
@@ -168,8 +169,8 @@ class CalibrationRig:
         self._spec = self.scene.spec
         self.model, self.data, self.ids = self.scene.model, self.scene.data, self.scene.ids
         self.sensor = self.scene.sensor
-        self._contact_rotation = np.asarray(self.task.world_from_task) @ np.diag([1.0, -1.0, -1.0])
-        self._contact_position = np.asarray(self.config.rig_point, dtype=np.float64)
+        self._world_from_contact = np.asarray(self.task.world_from_task) @ np.diag([1.0, -1.0, -1.0])
+        self._contact_in_world = np.asarray(self.config.rig_point, dtype=np.float64)
         self._tool_from_rigid_end = np.asarray(self.task.tool_from_rigid_end)
         self.neutral = np.array([0.0, 0.0, self.config.neutral_pz, 0.0, 0.0, 0.0])
         self.rest = np.array([0.0, 0.0, -self.task.cup_neutral_length, 0.0, 0.0, 0.0])
@@ -177,8 +178,8 @@ class CalibrationRig:
         self._move_steps = max(1, int(round(self.config.move_time / dt)))
         self._settle_steps = int(round(self.config.settle_time / dt))
         self._quat_x = np.zeros(4)
-        self._contact_quat = np.zeros(4)
-        mujoco.mju_mat2Quat(self._contact_quat, np.ascontiguousarray(self._contact_rotation).ravel())
+        self._world_from_contact_quat = np.zeros(4)
+        mujoco.mju_mat2Quat(self._world_from_contact_quat, np.ascontiguousarray(self._world_from_contact).ravel())
         self._commanded = self.rest.copy()
         self._seal_broken = False
 
@@ -211,8 +212,8 @@ class CalibrationRig:
         else:
             quat_x[:] = (1.0, 0.0, 0.0, 0.0)
         quat = np.empty(4)
-        mujoco.mju_mulQuat(quat, self._contact_quat, quat_x)
-        position_re = self._contact_position + self._contact_rotation @ x[:3]
+        mujoco.mju_mulQuat(quat, self._world_from_contact_quat, quat_x)
+        position_re = self._contact_in_world + self._world_from_contact @ x[:3]
         offset = np.empty(3)
         mujoco.mju_rotVecQuat(offset, self._tool_from_rigid_end, quat)
         return position_re - offset, quat

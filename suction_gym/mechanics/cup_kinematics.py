@@ -27,8 +27,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial.transform import Rotation
 
-#: Neutral distance from the cup's rigid end to the lip centre, m. The real data set
-#: has zero normal force near pz = -8.9 mm (``docs/cup_law.md``).
+#: Neutral distance from the cup's rigid end to the lip centre, m: where the real data
+#: set has zero normal force (``docs/cup_law.md``).
 CUP_NEUTRAL_LENGTH = 0.0089
 
 _EULER_SEQUENCE = "XYZ"  # intrinsic x, then y, then z: the hinge order in the model

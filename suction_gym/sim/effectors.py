@@ -26,7 +26,6 @@ from numpy.typing import NDArray
 
 from suction_gym.config import ConfigError
 from suction_gym.mechanics.cup_kinematics import displacement_to_joints, joints_to_displacement
-from suction_gym.mechanics.rotations import matrix_to_rotvec
 from suction_gym.mechanics.seal import ring_seal_limits
 from suction_gym.sim.cup_law import CupLaw
 from suction_gym.tasks import Task, TaskConfig
@@ -137,8 +136,11 @@ class Effector(ABC):
         """Called after the wrist jumped to a new set-point."""
         return None
 
+    #: the hold broke since the last placement (set by :meth:`check_seal`)
+    seal_broke: bool = False
+
     def check_seal(self) -> bool:
-        """Break the hold once its limits are exceeded; True when it broke just now."""
+        """Break the hold once its limits are exceeded (and set :attr:`seal_broke`); True when it broke now."""
         return False
 
     # ------------------------------------------------------------------ truth
@@ -261,6 +263,7 @@ class SuctionCup(Effector):
 
     def engage(self, on: bool) -> None:
         self._eq_active[self.seal_eq] = on
+        self.seal_broke = False
 
     def check_seal(self) -> bool:
         """Break the seal for good once the lip wrench leaves the true limits ``A W <= b``."""
@@ -269,6 +272,7 @@ class SuctionCup(Effector):
             return False
         if (self._seal_A @ self._contact + self._seal_A_weight @ self._world_z > self._seal_b).any():
             eq_active[seal] = False
+            self.seal_broke = True
             return True
         return False
 
@@ -286,17 +290,17 @@ class SuctionCup(Effector):
 
     def bend(self) -> float:
         # the lip's rotation in the rigid end's frame from its hinges, rigid_end_from_lip = Rx(ax) Ry(ay) Rz(az)
-        # (mechanics.cup_kinematics); X's rotation is its inverse, whose rotation vector has the same x, y norm
+        # (mechanics.cup_kinematics); X's rotation is its inverse, whose rotation vector has the same x, y norm.
+        # Scalar Python: the x, y parts of the rotation vector from the antisymmetric part of the matrix.
         adr = self._qpos_adr + 3
         ax, ay, az = self.scene.data.qpos[adr:adr + 3].tolist()
         ca, sa, cb, sb, cc, sc = math.cos(ax), math.sin(ax), math.cos(ay), math.sin(ay), math.cos(az), math.sin(az)
-        rigid_end_from_lip = np.array([
-            [cb * cc, -cb * sc, sb],
-            [sa * sb * cc + ca * sc, -sa * sb * sc + ca * cc, -sa * cb],
-            [-ca * sb * cc + sa * sc, ca * sb * sc + sa * cc, ca * cb],
-        ])
-        r = matrix_to_rotvec(rigid_end_from_lip)
-        return math.hypot(float(r[0]), float(r[1]))
+        r00, r11, r22 = cb * cc, -sa * sb * sc + ca * cc, ca * cb
+        r02, r20 = sb, -ca * sb * cc + sa * sc
+        r12, r21 = -sa * cb, ca * sb * sc + sa * cc
+        angle = math.acos(max(-1.0, min(1.0, 0.5 * (r00 + r11 + r22 - 1.0))))
+        scale = 0.5 if angle < 1e-6 else angle / (2.0 * math.sin(angle))
+        return scale * math.hypot(r21 - r12, r02 - r20)
 
 
 class PointFinger(Effector):

@@ -155,8 +155,8 @@ def build_spec(
     wrist_world = world_from_task @ np.asarray(task.initial_wrist_position)
     if rig:
         wrist_world = np.asarray(rig_point) + np.array([0.0, 0.0, task.contact_to_tool_distance])
-    tool_rotation = world_from_task @ np.diag([1.0, -1.0, -1.0])
-    wrist = world.add_body(name="wrist", mocap=True, pos=wrist_world, quat=_quat_from_matrix(tool_rotation))
+    world_from_tool = world_from_task @ np.diag([1.0, -1.0, -1.0])
+    wrist = world.add_body(name="wrist", mocap=True, pos=wrist_world, quat=_quat_from_matrix(world_from_tool))
     wrist.add_geom(name="flange", type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[0.02, 0.01, 0], pos=[0, 0, -0.01],
                    rgba=[0.9, 0.5, 0.1, 1.0], contype=0, conaffinity=0)
     mount = wrist.add_body(name="cup_mount")

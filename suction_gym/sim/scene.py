@@ -73,7 +73,6 @@ class Scene:
             self._nominal_block_inertia = m.body_inertia[ids.block_body].copy()
             self._nominal_block_friction = m.geom_friction[ids.block_geom].copy()
         self.perturbation = Perturbation()
-        self.seal_broke = False  # the seal broke since the last place()
         self.edge_start: list[list[float]] = [[0.0] * 3, [0.0] * 3]
         self.world_from_task = np.asarray(task.world_from_task)
         self._frame_quat = np.zeros(4)
@@ -193,7 +192,7 @@ class Scene:
             )
             d.mocap_quat[ids.wrist_mocap] = self.task_to_world_quat(self.task.initial_wrist_quat)
         self.effector.engage(engage)
-        self.seal_broke = False
+        self.effector.seal_broke = False
         self.mark_edge_start()
 
     def settle(self, seconds: float) -> None:
@@ -208,25 +207,28 @@ class Scene:
             self.edge_start = self.edge_points_world().tolist()
 
     # ------------------------------------------------------------------ stepping
+    @property
+    def seal_broke(self) -> bool:
+        """Whether the seal broke since the last :meth:`place`."""
+        return self.effector.seal_broke
+
     def check_seal(self) -> bool:
         """Break the seal for good once its limits are exceeded; True when it broke just now."""
-        if self.effector.check_seal():
-            self.seal_broke = True
-            return True
-        return False
+        return self.effector.check_seal()
 
     def run(self, n_steps: int, done: int = 0) -> None:
         """Step the physics ``n_steps`` with the wrist still, checking the seal every few steps.
 
         ``done``: physics steps already run in this period (keeps the checks on their grid).
         """
-        check_every = self.check_every
+        check_every, check_seal = self.check_every, self.effector.check_seal
+        model, data = self.model, self.data
         while n_steps > 0:
             chunk = min(n_steps, check_every - done % check_every)
-            mujoco.mj_step(self.model, self.data, nstep=chunk)
+            mujoco.mj_step(model, data, nstep=chunk)
             n_steps -= chunk
             done += chunk
-            self.check_seal()
+            check_seal()
 
     def move_wrist(self, delta_position: Array, delta_rotvec: Array) -> None:
         """Move the mocap wrist by the world-frame increment over one control period.
@@ -244,8 +246,8 @@ class Scene:
         angle = math.sqrt(float(delta_rotvec @ delta_rotvec))
         axis = delta_rotvec / angle if angle > 0 else self._x_axis
         quat_step = self._quat_buffer
-        check_every, check_seal = self.check_every, self.check_seal
         effector = self.effector
+        check_every, check_seal = self.check_every, effector.check_seal
         done = 0
         for (fraction, chunk), position in zip(self._motion_chunks, positions, strict=True):
             token = effector.begin_setpoint()

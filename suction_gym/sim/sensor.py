@@ -59,8 +59,8 @@ class ForceTorqueSensor:
         # MuJoCo reports the wrench the wrist exerts on the mount subtree; the cup's wrench on
         # the robot is its negative.
         wrench = -data.sensordata[adr:adr + 6]
-        rotation = data.xmat[ids.mount_body].reshape(3, 3)
-        weight = rotation.T @ (self._mass * self._gravity)  # the weight's pull on the robot
+        world_from_tool = data.xmat[ids.mount_body].reshape(3, 3)
+        weight = world_from_tool.T @ (self._mass * self._gravity)  # the weight's pull on the robot
         compensated = wrench.copy()
         compensated[:3] -= weight
         # torque of the weight about the tool origin, com x weight with com = (0, 0, z)
