@@ -1,24 +1,25 @@
-"""Time one ``stiffness`` + one ``displacement`` query of the cup model on a 2,000-sample set.
+"""Time the cup model's query pair (one ``stiffness`` + one ``displacement``): today's numpy path beside the new one.
 
-The data set is the real one resampled to ``--n`` samples (a bootstrap with a small
-jitter, so poses stay distinct, and the neutral-pose repeats stay repeats) when the
-file is on this machine, else the synthetic law. Every timed call gets a fresh query
-(a displacement and a wrench drawn near the data), so the model's last-query cache
-never hits. Printed beside each other, from the same run:
+For each data set size (``--n``, default 2,000 and 20,000 samples) the same process builds
+the default model twice: with ``search="numpy"`` (the numpy path that was the default before
+the compiled kernels: brute force on up to 10,000 unique points, else ``cKDTree``) and with
+``search="auto"`` (the default: the numba kernels of ``agents/qp/cup_kernels.py`` on their KD
+tree, or the numpy path when numba is absent). It prints, per size, each query's median time
+on both paths and their ratio (new / old), the largest difference between their answers, then
+the new path's growth with the data size beside the data's growth.
 
-* the model's default configuration (``search="auto"``);
-* the same model with ``search="kdtree"`` (``cKDTree.query`` for every query) and with
-  ``search="brute"``;
-* the bare neighbour searches: ``cKDTree.query``, the naive brute force
-  ``argpartition(((Z - q)**2).sum(1))`` over all points, and the brute force the model
-  uses (``|z|² - 2 z·q``, then ``argpartition``);
-
-with the ratios of the brute-force and KD-tree paths. Medians over ``--repeats``
-calls; the machine is shared, so ratios hold better than times.
+The data set is the real one resampled to n samples (a bootstrap with a small jitter of 2 %
+of each axis' spread on the displacements, except the exact neutral-pose repeats, which stay
+repeats, and on all wrenches, so that both search spaces hold about n distinct points) when the
+file is on this machine, else the synthetic law. Every timed call gets a fresh query (a
+displacement and a wrench drawn near the data), so the model's last-query cache never hits.
+Old and new calls are timed in interleaved rounds, so that a change in the machine's load
+hits both; medians over ``--repeats`` calls each. The machine is shared: ratios hold better
+than times.
 
 Example::
 
-    python scripts/bench_model.py --n 2000 --repeats 3000
+    python scripts/bench_model.py --n 2000 20000 --repeats 3000
 """
 
 from __future__ import annotations
@@ -29,9 +30,18 @@ from collections.abc import Callable
 
 import numpy as np
 
+from agents.qp import cup_kernels
 from agents.qp.cup_model import LocallyLinearCupModel
 from suction_gym.calibration.dataset import CalibrationDataset, synthetic_dataset
 from suction_gym.calibration.real_data import default_real_data_path, real_data_missing_message
+
+#: The timed queries: name → call(model, x, w).
+QUERIES: dict[str, Callable[[LocallyLinearCupModel, np.ndarray, np.ndarray], object]] = {
+    "stiffness + displacement": lambda m, x, w: (m.stiffness(x), m.displacement(w)),
+    "stiffness alone": lambda m, x, w: m.stiffness(x),
+    "displacement alone": lambda m, x, w: m.displacement(w),
+    "wrench alone": lambda m, x, w: m.wrench(x),
+}
 
 
 def bench_dataset(n: int, seed: int) -> CalibrationDataset:
@@ -46,73 +56,84 @@ def bench_dataset(n: int, seed: int) -> CalibrationDataset:
     X, W = real.X[pick].copy(), real.W[pick].copy()
     moved = np.linalg.norm(X[:, 3:], axis=1) > 0  # jitter all but the exact neutral repeats
     X[moved] += rng.normal(size=(int(moved.sum()), 6)) * 0.02 * real.X.std(axis=0)
+    W += rng.normal(size=W.shape) * 0.02 * real.W.std(axis=0)
     return CalibrationDataset(X, W, {"source": "real, resampled", "n": n, "seed": seed})
 
 
-def median_us(call: Callable[[int], object], repeats: int) -> float:
-    """Median wall time in µs of ``call(i)`` over ``repeats`` calls (after a short warm-up)."""
-    for i in range(min(50, repeats)):
-        call(i)
-    times = np.empty(repeats)
+def interleaved_medians(calls: dict[str, Callable[[int], object]], repeats: int, rounds: int = 10) -> dict[str, float]:
+    """Median wall time in µs of each ``call(i)``, i = 0..repeats-1, timed in interleaved rounds."""
+    for call in calls.values():  # warm-up (and, for the compiled path, loading or compiling the kernels)
+        for i in range(min(50, repeats)):
+            call(i)
+    times = {name: np.empty(repeats) for name in calls}
     clock = time.perf_counter
-    for i in range(repeats):
-        start = clock()
-        call(i)
-        times[i] = clock() - start
-    return float(np.median(times) * 1e6)
+    bounds = np.linspace(0, repeats, rounds + 1).astype(int)
+    for start, stop in zip(bounds[:-1], bounds[1:], strict=True):
+        for name, call in calls.items():
+            out = times[name]
+            for i in range(start, stop):
+                begin = clock()
+                call(i)
+                out[i] = clock() - begin
+    return {name: float(np.median(values) * 1e6) for name, values in times.items()}
+
+
+def bench_size(n: int, repeats: int, seed: int) -> dict[str, tuple[float, float]]:
+    """(old µs, new µs) per query for a data set of n samples; prints the table for this size."""
+    dataset = bench_dataset(n, seed)
+    rng = np.random.default_rng(seed + 1)
+    rows = rng.integers(0, len(dataset), size=repeats)
+    x_queries = dataset.X[rows] + rng.normal(size=(rows.size, 6)) * 0.05 * dataset.X.std(axis=0)
+    w_queries = dataset.W[rows] + rng.normal(size=(rows.size, 6)) * 0.05 * dataset.W.std(axis=0)
+    old = LocallyLinearCupModel.from_dataset(dataset, search="numpy")
+    new = LocallyLinearCupModel.from_dataset(dataset)
+    path = "compiled (numba)" if new.compiled else "numpy (numba not installed)"
+    print(f"data: {dataset.metadata['source']}, {len(dataset)} samples ({old._fwd.n_unique} distinct "
+          f"displacements, {old._inv.n_unique} distinct wrenches); new path: {path}; {repeats} calls per query")
+
+    # the answers first: the largest difference over the timed queries, in units of each axis' scale
+    worst_k = worst_x = 0.0
+    for x, w in zip(x_queries[:500], w_queries[:500], strict=True):
+        k_old = old.stiffness(x)
+        worst_k = max(worst_k, float(np.abs(new.stiffness(x) - k_old).max() / np.abs(k_old).max()))
+        worst_x = max(worst_x, float(np.max(np.abs(new.displacement(w) - old.displacement(w)) / old.x_scale)))
+
+    results: dict[str, tuple[float, float]] = {}
+    for name, query in QUERIES.items():
+        medians = interleaved_medians({
+            "old": lambda i, q=query: q(old, x_queries[i], w_queries[i]),
+            "new": lambda i, q=query: q(new, x_queries[i], w_queries[i]),
+        }, repeats)
+        results[name] = (medians["old"], medians["new"])
+    width = max(len(name) for name in results)
+    print(f"{'query':<{width}}  {'old µs':>8}  {'new µs':>8}  new / old")
+    for name, (t_old, t_new) in results.items():
+        print(f"{name:<{width}}  {t_old:8.1f}  {t_new:8.1f}  {t_new / t_old:9.2f}")
+    print(f"largest difference new - old over {min(500, repeats)} queries: stiffness {worst_k:.1e} of its largest "
+          f"entry, displacement {worst_x:.1e} of the axis scales\n")
+    return results
 
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--n", type=int, default=2000, help="data set size")
-    parser.add_argument("--repeats", type=int, default=3000, help="timed calls per measurement")
+    parser.add_argument("--n", type=int, nargs="+", default=[2000, 20000], help="data set sizes")
+    parser.add_argument("--repeats", type=int, default=3000, help="timed calls per query and path")
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args(argv)
+    if min(args.n) < 100 or args.repeats < 1:
+        raise SystemExit("--n must be at least 100 and --repeats at least 1")
+    if not cup_kernels.COMPILED:
+        print("numba is not installed: the new path is the numpy path, the ratios are 1 up to noise\n")
 
-    dataset = bench_dataset(args.n, args.seed)
-    rng = np.random.default_rng(args.seed + 1)
-    rows = rng.integers(0, len(dataset), size=args.repeats + 50)
-    x_queries = dataset.X[rows] + rng.normal(size=(rows.size, 6)) * 0.05 * dataset.X.std(axis=0)
-    w_queries = dataset.W[rows] + rng.normal(size=(rows.size, 6)) * 0.05 * dataset.W.std(axis=0)
-    print(f"data: {dataset.metadata['source']}, {len(dataset)} samples; {args.repeats} calls per line\n")
-
-    results: dict[str, float] = {}
-    for search in ("auto", "kdtree", "brute"):
-        model = LocallyLinearCupModel.from_dataset(dataset, search=search)
-
-        def pair(i: int, model: LocallyLinearCupModel = model) -> None:
-            model.stiffness(x_queries[i])
-            model.displacement(w_queries[i])
-
-        results[f"model stiffness + displacement, search={search}"] = median_us(pair, args.repeats)
-        if search == "auto":
-            results["model stiffness alone"] = median_us(lambda i, m=model: m.stiffness(x_queries[i]),
-                                                         args.repeats)
-            results["model displacement alone"] = median_us(lambda i, m=model: m.displacement(w_queries[i]),
-                                                            args.repeats)
-            results["model wrench alone"] = median_us(lambda i, m=model: m.wrench(x_queries[i]), args.repeats)
-
-    model = LocallyLinearCupModel.from_dataset(dataset, search="kdtree")
-    side = model._fwd
-    k1 = model.k + 1
-    points = side.zt2.T / 2.0
-    scaled = x_queries / model.x_scale
-    results["search: cKDTree.query"] = median_us(lambda i: side.tree.query(scaled[i], k1), args.repeats)
-    results["search: naive brute force"] = median_us(
-        lambda i: np.argpartition(((points - scaled[i]) ** 2).sum(axis=1), k1 - 1)[:k1], args.repeats)
-    results["search: brute force as in the model"] = median_us(
-        lambda i: np.argpartition(side.sq_norms - scaled[i] @ side.zt2, k1 - 1)[:k1], args.repeats)
-
-    width = max(len(name) for name in results)
-    for name, value in results.items():
-        print(f"{name:<{width}}  {value:8.1f} µs")
-    kd = results["model stiffness + displacement, search=kdtree"]
-    print()
-    print(f"query pair, brute / kdtree: {results['model stiffness + displacement, search=brute'] / kd:.2f}")
-    print(f"query pair, auto (default) / kdtree: {results['model stiffness + displacement, search=auto'] / kd:.2f}")
-    kd_search = results["search: cKDTree.query"]
-    print(f"search, naive brute / cKDTree: {results['search: naive brute force'] / kd_search:.2f}")
-    print(f"search, model's brute / cKDTree: {results['search: brute force as in the model'] / kd_search:.2f}")
+    by_size = {n: bench_size(n, args.repeats, args.seed) for n in args.n}
+    if len(by_size) > 1:
+        sizes = sorted(by_size)
+        small, large = sizes[0], sizes[-1]
+        pair = "stiffness + displacement"
+        old_growth = by_size[large][pair][0] / by_size[small][pair][0]
+        new_growth = by_size[large][pair][1] / by_size[small][pair][1]
+        print(f"query pair, {large} / {small} samples (data x{large / small:.0f}): old x{old_growth:.2f}, "
+              f"new x{new_growth:.2f}")
 
 
 if __name__ == "__main__":

@@ -94,10 +94,13 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.linalg import lapack
 from scipy.spatial import cKDTree
 
+from agents.qp import cup_kernels
 from suction_gym.calibration.dataset import CalibrationDataset
 
 #: Fitting methods; see the module docstring.
 METHODS = ("llr", "lstsq", "paper", "global")
+#: Single-query search and evaluation paths of llr; see the constructor.
+SEARCHES = ("auto", "compiled", "numpy", "kdtree", "brute")
 #: Default neighbourhood size per method (the reference figures use k = 30 for the
 #: paper's formula and plain least squares; llr's kernel weights favour a larger k).
 DEFAULT_K = {"llr": 60, "lstsq": 30, "paper": 30, "global": 0}
@@ -197,7 +200,7 @@ class _Side:
     """
 
     def __init__(self, inputs: Array, outputs: Array, s_in: Array, s_out: Array, brute_max: int,
-                 ridge: float, prior_slope: Array) -> None:
+                 ridge: float, prior_slope: Array, compiled: bool) -> None:
         self.inv_s_in = 1.0 / s_in
         unique, inverse, counts = np.unique(inputs, axis=0, return_inverse=True, return_counts=True)
         mean_out = np.zeros((unique.shape[0], outputs.shape[1]))
@@ -225,6 +228,10 @@ class _Side:
         reg[1:, 1:7] = ridge * np.eye(6)
         reg[1:, 7:] = ridge * (s_out[:, None] * prior_slope).T
         self.reg = reg
+        # the compiled path's KD tree, flattened into the kernels' leading arguments
+        self.tree_args: tuple[Array, ...] | None = None
+        if compiled:
+            self.tree_args = cup_kernels.KDTree(z).args
 
 
 class LocallyLinearCupModel:
@@ -248,9 +255,13 @@ class LocallyLinearCupModel:
             (damped Gauss–Newton on the forward model from the nearest wrench sample).
         newton_steps, newton_damping: iterations and damping (scaled units) of ``"newton"``.
         eig_floor: relative eigenvalue floor of the returned stiffness.
-        search: ``"auto"`` (brute force for single queries on up to ``brute_max``
-            unique points, else ``cKDTree``), ``"kdtree"`` or ``"brute"``.
-        brute_max: largest data set searched by brute force under ``"auto"``.
+        search: llr's single queries: ``"auto"`` (default: ``"compiled"`` when numba is
+            installed, else ``"numpy"``), ``"compiled"`` (one call into the numba kernels of
+            :mod:`agents.qp.cup_kernels` per query, on their KD tree), ``"numpy"`` (the numpy
+            path: brute force on up to ``brute_max`` unique points, else ``cKDTree``),
+            ``"kdtree"`` or ``"brute"`` (the numpy path with that search). Batches always use
+            the numpy path with ``cKDTree``.
+        brute_max: largest data set searched by brute force on the numpy path.
     """
 
     def __init__(
@@ -285,8 +296,10 @@ class LocallyLinearCupModel:
             raise ValueError(f"inverse must be 'compliance' or 'newton', got {inverse!r}")
         if stiffness_mode not in ("blend", "refit", "project"):
             raise ValueError(f"stiffness_mode must be 'blend', 'refit' or 'project', got {stiffness_mode!r}")
-        if search not in ("auto", "kdtree", "brute"):
-            raise ValueError(f"search must be 'auto', 'kdtree' or 'brute', got {search!r}")
+        if search not in SEARCHES:
+            raise ValueError(f"search must be one of {SEARCHES}, got {search!r}")
+        if search == "compiled" and not cup_kernels.COMPILED:
+            raise ValueError("search='compiled' needs numba, which is not installed (pip install numba)")
         if min(ridge, stiffness_ridge, paper_prior, eig_floor) < 0.0:
             raise ValueError("ridge, stiffness_ridge, paper_prior and eig_floor must be non-negative")
         self.method = method
@@ -333,10 +346,12 @@ class LocallyLinearCupModel:
         if method in ("lstsq", "paper") or inverse == "newton":
             self._x_tree = cKDTree(self._xs)
             self._w_tree = cKDTree(self._ws)
+        compiled = method == "llr" and (search == "compiled" or (search == "auto" and cup_kernels.COMPILED))
+        self.compiled = compiled
         if method == "llr":
-            brute = {"auto": brute_max, "kdtree": -1, "brute": np.iinfo(np.int64).max}[search]
-            self._fwd = _Side(X, W, sx, sw, brute, self.ridge, self._global_fwd[1])
-            self._inv = _Side(W, X, sw, sx, brute, self.ridge, self._global_inv[1])
+            brute = {"kdtree": -1, "brute": np.iinfo(np.int64).max}.get(search, brute_max)
+            self._fwd = _Side(X, W, sx, sw, brute, self.ridge, self._global_fwd[1], compiled)
+            self._inv = _Side(W, X, sw, sx, brute, self.ridge, self._global_inv[1], compiled)
             if self.k + 1 > min(self._fwd.n_unique, self._inv.n_unique):
                 raise ValueError(f"k = {self.k} needs more than {self.k} distinct samples")
         self._k_field: Array | None = None
@@ -344,6 +359,23 @@ class LocallyLinearCupModel:
             # refitted stiffness at every distinct sample, averaged at query time with the kernel weights
             field = self._stiffness_batch(self._fwd.z * self.x_scale)
             self._k_field = np.ascontiguousarray(field.reshape(-1, 36))
+        # the compiled kernels' trailing arguments (None on the numpy path)
+        # with scratch arrays the kernels write the neighbourhood into (the forward ones back the cache)
+        self._forward_args: tuple[Any, ...] | None = None
+        self._stiffness_args: tuple[Any, ...] | None = None
+        self._inverse_args: tuple[Any, ...] | None = None
+        self._forward_scratch: tuple[Array, Array, NDArray[np.intp]] | None = None
+        if compiled:
+            fwd, inv, k1 = self._fwd, self._inv, self.k + 1
+            self._forward_scratch = (np.empty(6), np.empty(k1), np.empty(k1, dtype=np.int64))
+            head = (fwd.inv_s_in, k1, _EDGE, *fwd.tree_args)
+            self._forward_args = (*head, *self._forward_scratch)
+            if self._k_field is not None:
+                self._stiffness_args = (*head, fwd.counts, self._k_field, *self._forward_scratch)
+            if inverse == "compliance":
+                self._inverse_args = (inv.inv_s_in, k1, _EDGE, *inv.tree_args, inv.moment_rows, inv.reg,
+                                      np.empty(6), np.empty(k1), np.empty(k1, dtype=np.int64), np.empty((7, 13)),
+                                      np.empty((7, 6)))
         self._cache_key: bytes | None = None
         self._cache: list[Any] = []
 
@@ -356,7 +388,7 @@ class LocallyLinearCupModel:
     def wrench(self, x: ArrayLike) -> Array:
         """Predicted contact wrench (N, N·m) at displacement x: (6,) → (6,), (M, 6) → (M, 6)."""
         if self.method == "llr":
-            array = np.asarray(x, dtype=np.float64)
+            array = np.ascontiguousarray(x, dtype=np.float64)
             if array.shape == (6,):
                 return self._llr_affine_cached(array)[0]
         queries, single = _as_queries(x, "x")
@@ -366,7 +398,7 @@ class LocallyLinearCupModel:
     def jacobian(self, x: ArrayLike) -> Array:
         """The fitted local slope dW/dX (SI) at x, not symmetrised: (6, 6) or (M, 6, 6)."""
         if self.method == "llr":
-            array = np.asarray(x, dtype=np.float64)
+            array = np.ascontiguousarray(x, dtype=np.float64)
             if array.shape == (6,):
                 return self._llr_affine_cached(array)[1][1:].T * self._inv_sx
         queries, single = _as_queries(x, "x")
@@ -376,7 +408,7 @@ class LocallyLinearCupModel:
     def stiffness(self, x: ArrayLike) -> Array:
         """Local stiffness K(x) of eq. 2, symmetric positive definite: (6, 6) or (M, 6, 6)."""
         if self.method == "llr" and self.stiffness_mode != "project":
-            array = np.asarray(x, dtype=np.float64)
+            array = np.ascontiguousarray(x, dtype=np.float64)
             if array.shape == (6,):
                 return self._llr_stiffness_cached(array)
         queries, single = _as_queries(x, "x")
@@ -385,6 +417,13 @@ class LocallyLinearCupModel:
 
     def displacement(self, w: ArrayLike) -> Array:
         """Displacement (m, rad) that produces the measured wrench w: (6,) → (6,), (M, 6) → (M, 6)."""
+        if self._inverse_args is not None:
+            array = np.ascontiguousarray(w, dtype=np.float64)
+            if array.shape == (6,):
+                prediction = np.empty(6)
+                if cup_kernels.affine_query(array, *self._inverse_args, prediction):
+                    return prediction
+                # not positive definite (no ridge, degenerate neighbourhood): the numpy path's minimum-norm fit
         if self.method == "llr" and self.inverse == "compliance":
             array = np.asarray(w, dtype=np.float64)
             if array.shape == (6,):
@@ -533,18 +572,31 @@ class LocallyLinearCupModel:
         P, M = self._centred_hat_moments(moments)
         return _lyapunov_batch(P, M + self._stiff_prior, self.stiffness_ridge)
 
-    def _llr_forward_cached(self, x: Array) -> list[Any]:
-        """Forward neighbourhood of one x: [q, weights, indices, moments, (wrench, beta), K] (lazy)."""
-        key = x.tobytes()
+    def _llr_forward_cached(self, x: Array, key: bytes | None = None) -> list[Any]:
+        """Forward neighbourhood of one x: [q, weights, indices, moments, (wrench, beta), K] (lazy).
+
+        ``key`` is ``x.tobytes()`` when the caller has it already.
+        """
+        key = x.tobytes() if key is None else key
         if key != self._cache_key:
-            q = x * self._fwd.inv_s_in
-            self._cache = [q, *self._neighbourhood_single(self._fwd, q), None, None, None]
+            if self._forward_args is not None:
+                cup_kernels.neighbourhood(x, *self._forward_args)
+                self._cache = [*self._forward_scratch, None, None, None]
+            else:
+                q = x * self._fwd.inv_s_in
+                self._cache = [q, *self._neighbourhood_single(self._fwd, q), None, None, None]
             self._cache_key = key
         return self._cache
 
     def _llr_affine_cached(self, x: Array) -> tuple[Array, Array]:
         """(scaled wrench, beta (7, 6)) of the affine fit at one x."""
         cache = self._llr_forward_cached(x)
+        if cache[4] is None and self._forward_args is not None:
+            side = self._fwd
+            moments, prediction, beta = np.empty((7, 13)), np.empty(6), np.empty((7, 6))
+            if cup_kernels.affine_fit(cache[1], cache[2], side.moment_rows, side.reg, cache[0], moments, prediction,
+                                      beta):  # else the numpy path below takes the minimum-norm solution
+                cache[3], cache[4] = moments, (prediction, beta)
         if cache[4] is None:
             side = self._fwd
             if cache[3] is None:
@@ -554,10 +606,21 @@ class LocallyLinearCupModel:
 
     def _llr_stiffness_cached(self, x: Array) -> Array:
         """Symmetric PSD stiffness (SI) at one x (see :meth:`_sym_stiffness_batch`)."""
-        cache = self._llr_forward_cached(x)
+        key = x.tobytes()
+        if self._stiffness_args is not None and key != self._cache_key:  # one compiled call: search and blend
+            stiffness = np.empty((6, 6))
+            cup_kernels.stiffness_query(x, *self._stiffness_args, stiffness)
+            self._cache = [*self._forward_scratch, None, None, stiffness]
+            self._cache_key = key
+            return stiffness
+        cache = self._llr_forward_cached(x, key)
         if cache[5] is not None:
             return cache[5]
         side = self._fwd
+        if self._stiffness_args is not None:  # blend at a cached neighbourhood
+            cache[5] = np.empty((6, 6))
+            cup_kernels.blend(cache[1], cache[2], side.counts, self._k_field, cache[5])
+            return cache[5]
         if self._k_field is not None:  # blend: kernel average of the precomputed sample stiffnesses
             weights = cache[1] * side.counts.take(cache[2])
             cache[5] = ((weights @ self._k_field.take(cache[2], axis=0)) * (1.0 / weights.sum())).reshape(6, 6)
