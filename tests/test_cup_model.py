@@ -5,14 +5,19 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from agents.qp import cup_kernels
 from agents.qp.cup_model import METHODS, LocallyLinearCupModel
 from suction_gym.calibration.dataset import CalibrationDataset, synthetic_dataset
 from suction_gym.calibration.real_data import default_real_data_path
 
+needs_numba = pytest.mark.skipif(not cup_kernels.COMPILED, reason="numba is not installed")
+
 #: every method plus the llr variants
 CONFIGS = [{"method": m} for m in METHODS] + [
     {"stiffness_mode": "blend"},
+    {"stiffness_mode": "refit"},
     {"inverse": "newton", "newton_damping": 1e-6, "newton_steps": 3},  # undamped: exact on linear data
+    {"search": "numpy"},
     {"search": "kdtree"},
     {"search": "brute"},
 ]
@@ -168,3 +173,124 @@ def test_real_holdout_default_beats_local_lstsq() -> None:
     lstsq_forward, lstsq_inverse = _real_nrmse({"method": "lstsq", "k": 30})
     assert forward <= lstsq_forward and inverse <= lstsq_inverse, (forward, inverse, lstsq_forward, lstsq_inverse)
     assert forward <= 0.40 and inverse <= 0.40
+
+
+# ---------------------------------------------------------------------- the compiled single queries
+#
+# The reference is the numpy path (search="numpy"), which was the implementation of the single
+# queries before the compiled kernels: brute force or cKDTree, numpy moments and LAPACK solves.
+
+
+def _queries(dataset: CalibrationDataset, n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """Displacements and wrenches near the data (5 % and 50 % of the spread) and far from it (3 spreads)."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for values in (dataset.X, dataset.W):
+        spread = values.std(axis=0)
+        near = values[rng.integers(0, len(values), n)] + rng.normal(size=(n, 6)) * 0.05 * spread
+        wide = values[rng.integers(0, len(values), n // 4)] + rng.normal(size=(n // 4, 6)) * 0.5 * spread
+        far = values.mean(axis=0) + rng.normal(size=(n // 8, 6)) * 3.0 * spread
+        out.append(np.vstack([near, wide, far, values[:5]]))  # and training points themselves
+    return out[0], out[1]
+
+
+def _assert_matches_reference(model: LocallyLinearCupModel, reference: LocallyLinearCupModel, xs: np.ndarray,
+                              ws: np.ndarray) -> None:
+    """Each single query of model within 1e-9 of the reference's, in units of each axis' scale."""
+    assert model.compiled and not reference.compiled
+    k_scale = np.sqrt(np.outer(model.w_scale / model.x_scale, model.w_scale / model.x_scale))
+    for x in xs:
+        stiffness = model.stiffness(x)
+        assert np.array_equal(stiffness, stiffness.T), "stiffness must be exactly symmetric"
+        np.testing.assert_allclose(stiffness / k_scale, reference.stiffness(x) / k_scale, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(model.wrench(x) / model.w_scale, reference.wrench(x) / model.w_scale,
+                                   rtol=0, atol=1e-9)
+        np.testing.assert_allclose(model.jacobian(x) / k_scale, reference.jacobian(x) / k_scale, rtol=0, atol=1e-9)
+    for w in ws:
+        np.testing.assert_allclose(model.displacement(w) / model.x_scale, reference.displacement(w) / model.x_scale,
+                                   rtol=0, atol=1e-9)
+
+
+@needs_numba
+@pytest.mark.parametrize("options", [{}, {"stiffness_mode": "refit"}, {"k": 10}, {"k": 120, "ridge": 0.3}], ids=str)
+def test_compiled_queries_match_the_numpy_path(options: dict) -> None:
+    dataset = synthetic_dataset(800, seed=11)
+    model = LocallyLinearCupModel.from_dataset(dataset, **options)
+    reference = LocallyLinearCupModel.from_dataset(dataset, search="numpy", **options)
+    _assert_matches_reference(model, reference, *_queries(dataset, 200, seed=12))
+
+
+@needs_numba
+def test_compiled_queries_match_the_numpy_path_on_the_tree_descent(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Above SCAN_MAX points the kernels descend the tree instead of scanning: the same answers."""
+    monkeypatch.setattr(cup_kernels.KDTree.__init__, "__defaults__", (16, 100))  # leaf_size, scan_max
+    dataset = synthetic_dataset(800, seed=13)
+    model = LocallyLinearCupModel.from_dataset(dataset)
+    assert model._fwd.tree_args[1].shape == (6, 0) and model._inv.tree_args[1].shape == (6, 0)
+    reference = LocallyLinearCupModel.from_dataset(dataset, search="numpy")
+    _assert_matches_reference(model, reference, *_queries(dataset, 200, seed=14))
+
+
+@needs_numba
+def test_compiled_queries_match_the_numpy_path_on_real_data() -> None:
+    path = default_real_data_path()
+    if path is None:
+        pytest.skip("real calibration data not on this machine")
+    dataset = CalibrationDataset.from_real_file(path)  # 243 exact repeats of the neutral pose
+    model = LocallyLinearCupModel.from_dataset(dataset)
+    reference = LocallyLinearCupModel.from_dataset(dataset, search="numpy")
+    xs, ws = _queries(dataset, 300, seed=15)
+    neutral = dataset.X[np.linalg.norm(dataset.X, axis=1) == np.linalg.norm(dataset.X, axis=1).min()][:1]
+    _assert_matches_reference(model, reference, np.vstack([xs, neutral]), ws)
+
+
+@needs_numba
+def test_compiled_fit_falls_back_where_the_system_is_singular() -> None:
+    """Translation-only data without a ridge: the forward fit is singular and the numpy path's lstsq answers."""
+    dataset = synthetic_dataset(300, seed=18, translation_only_fraction=1.0)
+    model = LocallyLinearCupModel.from_dataset(dataset, ridge=0.0)
+    reference = LocallyLinearCupModel.from_dataset(dataset, ridge=0.0, search="numpy")
+    side = model._fwd
+    q = dataset.X[5] * side.inv_s_in
+    weights, idx = reference._neighbourhood_single(reference._fwd, q)
+    moments, prediction, beta = np.empty((7, 13)), np.empty(6), np.empty((7, 6))
+    assert not cup_kernels.affine_fit(weights, idx, side.moment_rows, side.reg, q, moments, prediction, beta)
+    xs = dataset.X[:20] + np.array([1e-5, -1e-5, 1e-5, 0.0, 0.0, 0.0])
+    for x in xs:
+        wrench = model.wrench(x)
+        assert np.all(np.isfinite(wrench))
+        np.testing.assert_allclose(wrench / model.w_scale, reference.wrench(x) / model.w_scale, rtol=0, atol=1e-9)
+
+
+@needs_numba
+def test_compiled_answers_are_fresh_arrays() -> None:
+    """The kernels write into scratch arrays: what a query returned must not change with the next query."""
+    dataset = synthetic_dataset(300, seed=16)
+    model = LocallyLinearCupModel.from_dataset(dataset)
+    fresh = LocallyLinearCupModel.from_dataset(dataset)
+    a, b = dataset.X[1] + 1e-4, dataset.X[100] - 1e-4
+    k_a, w_a, x_a = model.stiffness(a), model.wrench(a), model.displacement(dataset.W[2])
+    saved = k_a.copy(), w_a.copy(), x_a.copy()
+    model.stiffness(b)
+    model.wrench(b)
+    model.displacement(dataset.W[50])
+    for kept, copy in zip((k_a, w_a, x_a), saved, strict=True):
+        np.testing.assert_array_equal(kept, copy)
+    np.testing.assert_array_equal(model.wrench(a), fresh.wrench(a))  # wrench first, then stiffness from the cache
+    np.testing.assert_array_equal(model.stiffness(a), fresh.stiffness(a))
+
+
+def test_search_option_without_numba(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Without numba the default falls back to the numpy path, and asking for the compiled one fails clearly."""
+    dataset = synthetic_dataset(200, seed=17)
+    monkeypatch.setattr(cup_kernels, "COMPILED", False)
+    model = LocallyLinearCupModel.from_dataset(dataset)
+    assert not model.compiled and model._fwd.tree_args is None
+    with pytest.raises(ValueError, match="numba"):
+        LocallyLinearCupModel.from_dataset(dataset, search="compiled")
+    with pytest.raises(ValueError, match="search"):
+        LocallyLinearCupModel.from_dataset(dataset, search="fast")
+    reference = LocallyLinearCupModel.from_dataset(dataset, search="numpy")
+    x, w = dataset.X[3] + 1e-4, dataset.W[4]
+    np.testing.assert_array_equal(model.stiffness(x), reference.stiffness(x))
+    np.testing.assert_array_equal(model.displacement(w), reference.displacement(w))

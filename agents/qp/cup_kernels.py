@@ -5,15 +5,19 @@ One ``stiffness(x)`` or ``displacement(w)`` query of :class:`agents.qp.cup_model
 weighted mean of precomputed 6×6 stiffnesses or a ridge-regularised weighted affine fit (a 7×7
 Cholesky solve). In numpy that is about 15 small calls per query, each costing microseconds of
 fixed overhead, and the exact search is a scan of all samples. Here each query is one call into
-numba-compiled code, and the search descends a KD tree, so its cost grows sub-linearly with the
-data set.
+numba-compiled code that writes into scratch arrays, and on large sets the search descends a KD
+tree, so its cost grows sub-linearly with the data set.
 
 The tree is built in numpy (:class:`KDTree`): median splits along the widest side of each node's
-tight bounding box, leaves of at most ``leaf_size`` points stored contiguously in tree order. The
-search is depth-first, nearer child first, pruning nodes whose box lies no nearer than the
-current k-th distance; it returns the same neighbour set as a full scan (up to ties at the
-k-th distance, which llr's kernel weighs with ~1e-18). Distances are the plain sums of squared
-differences, slightly more accurate than the scan's ``|z|² - 2 z·q + |q|²``.
+tight bounding box, leaves of at most ``leaf_size`` points stored contiguously in tree order.
+Two exact searches use it. :func:`knn` descends depth-first, nearer child first, pruning nodes
+whose box lies no nearer than the current k-th distance; its cost barely grows with the data
+set. :func:`knn_scan`, for sets of up to :data:`SCAN_MAX` points, takes a bound from the
+subtree around the query and then scans every point in one vectorised pass: on a few thousand
+6-D points, where a k of 61 makes the tree visit a third of them anyway, that is faster. Both
+return the same neighbour set as a full sort (up to ties at the k-th distance, which llr's
+kernel weighs with ~1e-18); distances are plain sums of squared differences, slightly more
+accurate than the numpy path's ``|z|² - 2 z·q + |q|²``.
 
 numba is optional at run time: :data:`COMPILED` says whether it imported. Without it the
 functions below are plain Python (correct but slow; the tests run them against the compiled

@@ -72,17 +72,20 @@ wrench ones inverse. Weighting torques half as much as their std, to keep their
 clearly worse (+0.03): the bending shows only in the torques, and the std metric
 already counts the bias as about one unit (``scripts/validate_model.py --sweep``).
 
-Speed. A single ``llr`` query does one neighbour search and the kernel weights; then
-``displacement``/``wrench`` take the weighted moments (one product with per-sample
-moment rows precomputed at construction) and one 7×7 Cholesky solve (LAPACK
-``dposv``), and the default ``stiffness`` one weighted mean of 6×6 matrices. For
-single queries on up to ``brute_max`` unique points the exact neighbours come from one
-matrix-vector product and ``argpartition``, which beats ``cKDTree.query``'s fixed
-per-call cost (54–68 µs on the project machine) on such sets; larger sets and
-batches use the ``cKDTree``. Both give the same neighbour set (a tie at the kernel's
-edge carries zero weight). The last forward query's neighbourhood and results are
-cached on the exact bytes of x, so ``wrench(x)``, ``stiffness(x)`` and ``jacobian(x)``
-at one point cost one search; any other x is a fresh query.
+Speed. A single ``llr`` query is one neighbour search and the kernel weights; then
+``displacement``/``wrench`` take the weighted moments (per-sample moment rows precomputed
+at construction) and solve a 7×7 system by Cholesky, and the default ``stiffness`` takes a
+weighted mean of 6×6 matrices. By default (``search="auto"`` with numba installed) each
+single query is one call into the compiled kernels of :mod:`agents.qp.cup_kernels`, which
+search a KD tree of their own (a full scan seeded by the tree on small sets) and write
+into scratch arrays. The ``"numpy"`` path (brute force ``|z|² - 2 z·q`` and
+``argpartition`` on up to ``brute_max`` unique points, else ``cKDTree``, numpy moments and
+LAPACK ``dposv``) runs without numba; it was the only path before the kernels, and the
+tests compare the compiled answers with it to 1e-9. Batches always take the numpy path
+with ``cKDTree``. All searches give the same neighbour set (a tie at the kernel's edge
+carries zero weight). The last forward query's neighbourhood and results are cached on
+the exact bytes of x, so ``wrench(x)``, ``stiffness(x)`` and ``jacobian(x)`` at one point
+cost one search; any other x is a fresh query. Timings: ``docs/cup_model.md``.
 """
 
 from __future__ import annotations
