@@ -56,8 +56,10 @@ def test_tree_rejects_bad_input() -> None:
     tree = KDTree(_points(20, seed=0))
     with pytest.raises(ValueError, match="k must"):
         tree.query(np.zeros(6), 21)
-    with pytest.raises(ValueError, match="shape"):
+    with pytest.raises(ValueError, match="six finite"):
         tree.query(np.zeros(5), 3)
+    with pytest.raises(ValueError, match="six finite"):
+        tree.query(np.array([0.0, 0.0, np.nan, 0.0, 0.0, 0.0]), 3)
 
 
 def test_select_keeps_the_k_smallest() -> None:

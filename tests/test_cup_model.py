@@ -280,6 +280,29 @@ def test_compiled_answers_are_fresh_arrays() -> None:
     np.testing.assert_array_equal(model.stiffness(a), fresh.stiffness(a))
 
 
+@needs_numba
+def test_compiled_path_handles_non_finite_queries_as_the_numpy_path() -> None:
+    dataset = synthetic_dataset(300, seed=19)
+    model = LocallyLinearCupModel.from_dataset(dataset)
+    reference = LocallyLinearCupModel.from_dataset(dataset, search="numpy")
+    bad = dataset.X[0].copy()
+    bad[3] = np.nan
+    with np.errstate(invalid="ignore"):  # the numpy path's arithmetic on NaN
+        for query in ("stiffness", "wrench"):
+            np.testing.assert_array_equal(getattr(model, query)(bad), getattr(reference, query)(bad))
+    bad_w = dataset.W[0].copy()
+    bad_w[1] = np.inf
+    try:
+        expected = reference.displacement(bad_w)
+    except np.linalg.LinAlgError:
+        with pytest.raises(np.linalg.LinAlgError):
+            model.displacement(bad_w)
+    else:
+        np.testing.assert_array_equal(model.displacement(bad_w), expected)
+    x = dataset.X[1] + 1e-4  # and the model still answers finite queries as before
+    np.testing.assert_allclose(model.stiffness(x), reference.stiffness(x), rtol=1e-9, atol=0)
+
+
 def test_search_option_without_numba(monkeypatch: pytest.MonkeyPatch) -> None:
     """Without numba the default falls back to the numpy path, and asking for the compiled one fails clearly."""
     dataset = synthetic_dataset(200, seed=17)

@@ -112,8 +112,8 @@ class KDTree:
     def query(self, q: Array, k: int) -> tuple[Array, IntArray]:
         """Squared distances and input indices of the k nearest points to q, nearest first."""
         q = np.ascontiguousarray(q, dtype=np.float64)
-        if q.shape != (6,):
-            raise ValueError(f"q must have shape (6,), got {q.shape}")
+        if q.shape != (6,) or not np.all(np.isfinite(q)):
+            raise ValueError(f"q must hold six finite numbers, got {q!r}")
         if not 1 <= k <= self.points.shape[0]:
             raise ValueError(f"k must lie in [1, {self.points.shape[0]}], got {k}")
         d2, idx = search(*self.args, q, k)
@@ -282,6 +282,23 @@ def knn_scan(points: Array, points_t: Array, index: IntArray, nodes: IntArray, b
     kept_d = np.empty(count)
     for j in range(count):
         kept_d[j] = d2[kept[j]]
+    if count > 2 * k and bound > 0.0:
+        # narrow down before the quickselect: a histogram of d² / bound in 64 bins finds the bin of
+        # the k-th distance; the binning is monotonic, so the bins up to it hold the k nearest
+        scale = 64.0 / bound
+        histogram = np.zeros(65, dtype=np.int64)
+        for j in range(count):
+            histogram[int(kept_d[j] * scale)] += 1
+        top, total = 0, histogram[0]
+        while total < k:
+            top += 1
+            total += histogram[top]
+        narrowed = 0
+        for j in range(count):
+            kept[narrowed] = kept[j]
+            kept_d[narrowed] = kept_d[j]
+            narrowed += int(kept_d[j] * scale) <= top
+        count = narrowed
     if count > k:
         select(kept_d, kept, count, k)
     out = np.empty(k, dtype=np.int64)
@@ -301,15 +318,18 @@ def search(points: Array, points_t: Array, index: IntArray, nodes: IntArray, box
 
 @_njit(cache=True, nogil=True)
 def neighbourhood(x: Array, inv_scale: Array, k: int, edge: float, points: Array, points_t: Array, index: IntArray,
-                  nodes: IntArray, boxes: Array, q: Array, weights: Array, idx: IntArray) -> None:
+                  nodes: IntArray, boxes: Array, q: Array, weights: Array, idx: IntArray) -> bool:
     """llr's neighbourhood of the raw query x, written into q (scaled query), weights and idx.
 
     The query is scaled as ``x * inv_scale``; the weights are ``(1 - d²/h²)³`` with ``h²`` the
     farthest of the k squared distances times ``edge``. Outputs are written in place rather
     than returned: handing a new array back to Python costs more than the search's arithmetic.
+    Returns False, writing only q, when q is not finite (the searches need finite distances).
     """
     for j in range(6):
         q[j] = x[j] * inv_scale[j]
+        if not np.isfinite(q[j]):
+            return False
     d2, found = search(points, points_t, index, nodes, boxes, q, k)
     farthest = d2[0]
     for j in range(1, k):
@@ -320,6 +340,7 @@ def neighbourhood(x: Array, inv_scale: Array, k: int, edge: float, points: Array
         u = 1.0 - d2[j] * inv_h2
         weights[j] = u * u * u
         idx[j] = found[j]
+    return True
 
 
 @_njit(cache=True, nogil=True)
@@ -401,16 +422,25 @@ def affine_fit(weights: Array, idx: IntArray, moment_rows: Array, reg: Array, q:
 @_njit(cache=True, nogil=True)
 def stiffness_query(x: Array, inv_scale: Array, k: int, edge: float, points: Array, points_t: Array,
                     index: IntArray, nodes: IntArray, boxes: Array, counts: Array, field: Array, q: Array,
-                    weights: Array, idx: IntArray, out: Array) -> None:
-    """llr's blended stiffness at the raw x in one call: the neighbourhood into q, weights, idx; K into out."""
-    neighbourhood(x, inv_scale, k, edge, points, points_t, index, nodes, boxes, q, weights, idx)
+                    weights: Array, idx: IntArray, out: Array) -> bool:
+    """llr's blended stiffness at the raw x in one call: the neighbourhood into q, weights, idx; K into out.
+
+    Returns False, leaving out undefined, when x is not finite.
+    """
+    if not neighbourhood(x, inv_scale, k, edge, points, points_t, index, nodes, boxes, q, weights, idx):
+        return False
     blend(weights, idx, counts, field, out)
+    return True
 
 
 @_njit(cache=True, nogil=True)
 def affine_query(x: Array, inv_scale: Array, k: int, edge: float, points: Array, points_t: Array,
                  index: IntArray, nodes: IntArray, boxes: Array, moment_rows: Array, reg: Array, q: Array,
                  weights: Array, idx: IntArray, moments: Array, beta: Array, prediction: Array) -> bool:
-    """llr's affine fit at the raw x in one call, the prediction into ``prediction``; see :func:`affine_fit`."""
-    neighbourhood(x, inv_scale, k, edge, points, points_t, index, nodes, boxes, q, weights, idx)
+    """llr's affine fit at the raw x in one call, the prediction into ``prediction``; see :func:`affine_fit`.
+
+    Returns False when x is not finite or the system is not positive definite.
+    """
+    if not neighbourhood(x, inv_scale, k, edge, points, points_t, index, nodes, boxes, q, weights, idx):
+        return False
     return affine_fit(weights, idx, moment_rows, reg, q, moments, prediction, beta)

@@ -426,7 +426,7 @@ class LocallyLinearCupModel:
                 prediction = np.empty(6)
                 if cup_kernels.affine_query(array, *self._inverse_args, prediction):
                     return prediction
-                # not positive definite (no ridge, degenerate neighbourhood): the numpy path's minimum-norm fit
+                # not finite, or not positive definite (no ridge, degenerate neighbourhood): the numpy path
         if self.method == "llr" and self.inverse == "compliance":
             array = np.asarray(w, dtype=np.float64)
             if array.shape == (6,):
@@ -582,10 +582,9 @@ class LocallyLinearCupModel:
         """
         key = x.tobytes() if key is None else key
         if key != self._cache_key:
-            if self._forward_args is not None:
-                cup_kernels.neighbourhood(x, *self._forward_args)
+            if self._forward_args is not None and cup_kernels.neighbourhood(x, *self._forward_args):
                 self._cache = [*self._forward_scratch, None, None, None]
-            else:
+            else:  # the numpy path, also where the kernels refuse a non-finite x
                 q = x * self._fwd.inv_s_in
                 self._cache = [q, *self._neighbourhood_single(self._fwd, q), None, None, None]
             self._cache_key = key
@@ -612,10 +611,10 @@ class LocallyLinearCupModel:
         key = x.tobytes()
         if self._stiffness_args is not None and key != self._cache_key:  # one compiled call: search and blend
             stiffness = np.empty((6, 6))
-            cup_kernels.stiffness_query(x, *self._stiffness_args, stiffness)
-            self._cache = [*self._forward_scratch, None, None, stiffness]
-            self._cache_key = key
-            return stiffness
+            if cup_kernels.stiffness_query(x, *self._stiffness_args, stiffness):
+                self._cache = [*self._forward_scratch, None, None, stiffness]
+                self._cache_key = key
+                return stiffness
         cache = self._llr_forward_cached(x, key)
         if cache[5] is not None:
             return cache[5]
