@@ -362,8 +362,8 @@ class LocallyLinearCupModel:
             # refitted stiffness at every distinct sample, averaged at query time with the kernel weights
             field = self._stiffness_batch(self._fwd.z * self.x_scale)
             self._k_field = np.ascontiguousarray(field.reshape(-1, 36))
-        # the compiled kernels' trailing arguments (None on the numpy path)
-        # with scratch arrays the kernels write the neighbourhood into (the forward ones back the cache)
+        # the compiled kernels' arguments after the query (None on the numpy path), ending in scratch
+        # arrays the kernels write the neighbourhood into (the forward ones back the last-query cache)
         self._forward_args: tuple[Any, ...] | None = None
         self._stiffness_args: tuple[Any, ...] | None = None
         self._inverse_args: tuple[Any, ...] | None = None
