@@ -287,18 +287,18 @@ def test_compiled_path_handles_non_finite_queries_as_the_numpy_path() -> None:
     reference = LocallyLinearCupModel.from_dataset(dataset, search="numpy")
     bad = dataset.X[0].copy()
     bad[3] = np.nan
-    with np.errstate(invalid="ignore"):  # the numpy path's arithmetic on NaN
-        for query in ("stiffness", "wrench"):
-            np.testing.assert_array_equal(getattr(model, query)(bad), getattr(reference, query)(bad))
     bad_w = dataset.W[0].copy()
     bad_w[1] = np.inf
-    try:
-        expected = reference.displacement(bad_w)
-    except np.linalg.LinAlgError:
-        with pytest.raises(np.linalg.LinAlgError):
-            model.displacement(bad_w)
-    else:
-        np.testing.assert_array_equal(model.displacement(bad_w), expected)
+    with np.errstate(invalid="ignore"):  # the numpy path's arithmetic on NaN and inf
+        for query in ("stiffness", "wrench"):
+            np.testing.assert_array_equal(getattr(model, query)(bad), getattr(reference, query)(bad))
+        try:
+            expected = reference.displacement(bad_w)
+        except np.linalg.LinAlgError:
+            with pytest.raises(np.linalg.LinAlgError):
+                model.displacement(bad_w)
+        else:
+            np.testing.assert_array_equal(model.displacement(bad_w), expected)
     x = dataset.X[1] + 1e-4  # and the model still answers finite queries as before
     np.testing.assert_allclose(model.stiffness(x), reference.stiffness(x), rtol=1e-9, atol=0)
 
