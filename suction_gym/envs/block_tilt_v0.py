@@ -107,12 +107,32 @@ class BlockTiltEnv(MujocoEnv):
     20 hold steps: 80 for 60°). ``info["is_success"]``: the reference finished, the
     angle within 3° of the target, no failure.
 
-    ``info`` also carries the truth of the step: ``object_angle``, ``target_angle``,
-    ``reference_angle`` (rad), ``edge_slip`` and ``edge_lift`` (m), ``edge_normal_forces``
-    (N, one per edge end), ``contact_wrench`` (the effector's wrench on the block at its
-    contact point, its own axes, Fz > 0 pushes; N, N m), ``seal_margin``, ``sealed``,
-    ``cup_bend`` (the cup's true bend, rad: the norm of the x, y part of the rotation
-    vector of its true displacement), ``failure``, ``step`` and ``reward_terms``.
+    ## Info
+    ``reset`` and ``step`` return the truth of the simulation in ``info`` (for evaluation
+    and logging; an agent must not read it). SI units; every angle is in radians.
+
+    | Key                  | Value                                                              | Unit   |
+    |----------------------|--------------------------------------------------------------------|--------|
+    | `object_angle`       | the block's true tilt about the pivot edge                         | rad    |
+    | `target_angle`       | the final tilt of the reference                                    | rad    |
+    | `reference_angle`    | the reference tilt after the steps taken                           | rad    |
+    | `edge_slip`          | largest horizontal travel of a pivot-edge end since the start      | m      |
+    | `edge_lift`          | height of the lower pivot-edge end above the true table            | m      |
+    | `edge_normal_forces` | (2,) the table's normal force on each end of the pivot edge        | N      |
+    | `contact_wrench`     | (6,) the effector's wrench on the block at its contact point, in   | N, N m |
+    |                      | its axes (the cup's contact frame; the finger's tool axes), Fz > 0 |        |
+    |                      | pushes                                                             |        |
+    | `seal_wrench`        | deprecated alias of `contact_wrench` (the same array), v0 only     | N, N m |
+    | `seal_margin`        | the seal limits' slack, normalised: 1 unloaded, 0 at the break;    | 1      |
+    |                      | ``-inf`` when not sealed (always for the point finger)             |        |
+    | `sealed`             | the cup holds the block by suction                                 | bool   |
+    | `cup_bend`           | the cup's true bend: norm of the x, y part of the rotation vector  | rad    |
+    |                      | of its displacement (0 for the point finger)                       |        |
+    | `is_success`         | the reference finished, within 3° of the target, no failure        | bool   |
+    | `failure`            | None or the failure's name (see Episode End)                       | str    |
+    | `step`               | control steps taken                                                |        |
+    | `reward_terms`       | ``step`` only: the reward's terms (see Rewards); they sum to it    |        |
+    | `perturbation`       | ``reset`` only: the episode's true values, a `Perturbation`        | SI     |
 
     ## Arguments
     ``gymnasium.make("suction_gym/BlockTilt-v0", **kwargs)`` with
@@ -128,8 +148,14 @@ class BlockTiltEnv(MujocoEnv):
     | `max_episode_steps`| reference | steps before truncation                                 |
     | `effector`         | "suction_cup" | "suction_cup" or "point_finger" (rigid, push only)  |
     | `finger_friction`  | preset's (0.5) | the point finger's friction on the block (point finger only) |
-    | `render_mode`      | None      | "rgb_array" (headless: MUJOCO_GL=egl) or "human"        |
-    | `width`, `height`  | 640, 480  | render size                                             |
+    | `render_mode`      | None      | "rgb_array", "depth_array" (offscreen; without a display |
+    |                    |           | EGL, else OSMesa: `suction_gym.rendering`) or "human"    |
+    |                    |           | (a window: needs a display)                              |
+    | `width`, `height`  | 640, 480  | render size, pixels                                     |
+    | `camera_name`      | "front"   | the model's camera for "rgb_array" / "depth_array"; None: the free |
+    |                    |           | camera of `DEFAULT_CAMERA_CONFIG` ("human" always uses it) |
+    | `cup_law`          | None      | the simulated cup's force-deformation law, a `suction_gym.sim.cup_law.CupLaw`; |
+    |                    |           | None: the law fitted to the real cup (`CupLaw.default()`) |
 
     Unknown arguments and unknown keys of `perturbation` / `randomize` raise an error
     naming them. With the point finger, `pad_thickness` is refused (no pad model) and
