@@ -21,6 +21,7 @@ AGENTS: dict[str, str] = {
     "qp": "agents.qp.agent:make_agent",
     "qp_point_finger": "agents.qp.agent:make_point_finger_agent",
     "qp_keep_orientation": "agents.qp.agent:make_keep_orientation_agent",
+    "qp_robust": "agents.qp.agent:make_robust_agent",
     "open_loop": "agents.baselines.open_loop:make_agent",
     "sac": "agents.rl.policy_agent:make_sac",
     "td3": "agents.rl.policy_agent:make_td3",

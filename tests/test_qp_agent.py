@@ -250,3 +250,72 @@ def test_agent_is_robust_to_calibration_errors(dataset, task: str, kwargs: dict)
     assert info["failure"] is None
     assert np.rad2deg(info["object_angle"]) == pytest.approx(60.0, abs=3.0)
     env.close()
+
+
+# ---------------------------------------------------------------------- infeasibility and friction (issue 12)
+def _steps(agent: QPAgent, env: gym.Env, n: int, seed: int = 0) -> list[dict]:
+    obs, _ = env.reset(seed=seed)
+    agent.reset(env)
+    infos = []
+    for _ in range(n):
+        action = agent.act(obs)
+        infos.append(dict(agent.info))
+        obs, *_ = env.step(action)
+    return infos
+
+
+def test_told_friction_is_the_friction_solved_with(dataset) -> None:
+    """Told mu = 0.5 the plans keep the cones at 0.5, with no second try at another mu."""
+    from agents.qp.controller import octagon_directions
+
+    env = gym.make(ENV_ID, task="light", perturbation={"friction": 0.5})
+    agent = QPAgent(controller={"friction": 0.5}, **QUIET)
+    infos = _steps(agent, env, 50)
+    D = octagon_directions()
+    for info in infos:
+        assert info["friction"] == pytest.approx(0.5)
+        forces = info["planned_forces"]
+        if forces is None:
+            assert info["hold"] and info["degradation"] == "hold"
+            continue
+        for end in (0, 1):
+            f = forces[3 * end:3 * end + 3]
+            assert np.max(D @ f[:2] - 0.5 * f[2]) <= 1e-6, "eq. 9 at the told friction"
+    env.close()
+
+
+def test_relaxed_threshold_is_the_threshold_reported(dataset) -> None:
+    """An infeasible 200 N threshold, relaxed to 4 N: the plan says so and keeps the 4 N it reports."""
+    env = gym.make(ENV_ID, task="light")
+    agent = QPAgent(controller={"normal_force": 200.0, "threshold_relaxation": [0.02], "min_normal_force": 1.0},
+                    **QUIET)
+    info = _steps(agent, env, 1)[0]
+    assert not info["hold"] and info["degradation"] == "threshold"
+    assert info["normal_threshold"] == pytest.approx(4.0)
+    assert agent.degradations["threshold"] == 1 and info["degradations"]["threshold"] == 1
+    forces = info["planned_forces"]
+    assert min(forces[2], forces[5]) >= 4.0 - 1e-6
+    violation = agent.controller.constraint_violation(info["planned_velocity"], forces)
+    assert violation <= 1e-6, "the plan solves the problem it reports"
+    env.close()
+
+
+def test_shorter_steps_then_the_hold_are_counted(dataset) -> None:
+    env = gym.make(ENV_ID, task="light")
+    agent = QPAgent(controller={"normal_force": 200.0, "threshold_relaxation": [0.5], "step_fractions": [0.5, 0.0]},
+                    **QUIET)
+    infos = _steps(agent, env, 2)
+    assert all(i["hold"] and i["degradation"] == "hold" for i in infos)
+    assert agent.degradations == {"preload": 0, "threshold": 0, "step": 0, "soft_cone": 0, "hold": 2}
+    assert infos[-1]["goal"] == 0.0 and infos[-1]["normal_threshold"] == pytest.approx(100.0), \
+        "the hold reports the last problem tried"
+    env.close()
+
+
+def test_degradation_settings_are_checked() -> None:
+    for bad in ({"threshold_relaxation": [1.5]}, {"step_fractions": [1.0]}, {"friction": 0.0},
+                {"preload_weight": -1.0}, {"cone_slack_weight": 0.0}, {"min_normal_force": -1.0}):
+        with pytest.raises(ConfigError, match=next(iter(bad))):
+            load_agent_config(controller=bad)
+    with pytest.raises(ConfigError, match="relaxed_friction"):
+        load_agent_config(controller={"relaxed_friction": 1.0})

@@ -44,6 +44,10 @@ from suction_gym.spaces import OBS_SLICES
 from suction_gym.tasks import Task, available_tasks
 
 Array = NDArray[np.float64]
+#: What the agent does when the tilt's control QP is infeasible, counted per episode in ``info["degradations"]``:
+#: the flat block's QP, a relaxed normal-force threshold, a shorter tilt step, softened edge cones, the hold
+#: (see :meth:`agents.qp.controller.TiltController.plan`).
+DEGRADATIONS = ("preload", "threshold", "step", "soft_cone", "hold")
 #: What ``calibration=`` accepts: a data set, a data-set file, or overrides of the config's ``calibration``.
 CalibrationSource = CalibrationDataset | str | Path | Mapping[str, Any] | None
 
@@ -125,7 +129,8 @@ class SuctionCupQP(EffectorQP):
             "estimator_status": est.status if est is not None else "skipped",
             "estimator_backend": est.backend if est is not None else None,
             "estimator_solve_time": est.solve_time if est is not None else 0.0,
-            "friction_relaxed": self.controller.relaxed,
+            "friction": plan.friction,
+            "cone_violation": plan.cone_violation,
             "crosscheck_gap": gap,
         }
 
@@ -146,7 +151,10 @@ class QPAgent:
             ``backend="clarabel"`` or ``controller={"normal_force": 3.0}``.
 
     After each :meth:`act`, ``info`` holds the estimated angle and pose, the estimated
-    cup displacement, the planned contact forces, both QPs' status and solve times.
+    cup displacement, the planned contact forces, both QPs' status and solve times, and
+    the problem the plan solved: ``goal`` (eq. 1), ``normal_threshold`` (eq. 10),
+    ``friction`` (eq. 9), ``cone_violation`` (N), ``degradation`` (``"none"`` or one
+    of :data:`DEGRADATIONS`) with the episode's counts in ``degradations``.
     """
 
     name = "qp"
@@ -165,6 +173,7 @@ class QPAgent:
         self.info: dict[str, Any] = {}
         self.failures = 0
         self.steps = 0
+        self.degradations = dict.fromkeys(DEGRADATIONS, 0)
         self._model_key: tuple[Any, ...] | None = None
         self._compiled_key: tuple[Any, ...] | None = None
 
@@ -190,6 +199,7 @@ class QPAgent:
         self.effector = effector
         self.failures = 0
         self.steps = 0
+        self.degradations = dict.fromkeys(DEGRADATIONS, 0)
         self.info = {}
         compiled_key = (effector, id(task), task.name, task.finger_offset, task.tilt_direction, task.target_angle)
         if effector == "suction_cup":
@@ -242,6 +252,9 @@ class QPAgent:
             action = np.clip(plan.velocity[6:12] / np.asarray(self.task.action_scale), -1.0, 1.0).astype(np.float32)
         end = time.perf_counter()
         self.steps += 1
+        degradation = getattr(plan, "degradation", "hold" if plan.velocity is None else "none")
+        if degradation != "none":
+            self.degradations[degradation] += 1
         self.info = {
             "estimated_angle": estimate.angle,
             "estimated_object_rotation": estimate.state.object_rotation,
@@ -254,6 +267,8 @@ class QPAgent:
             "controller_backend": plan.result.backend,
             "hold": plan.velocity is None,
             "failures": self.failures,
+            "degradation": degradation,
+            "degradations": dict(self.degradations),
             **effector_qp.report(estimate, plan),
             "estimate_time": t_estimate - start,
             "control_time": end - t_estimate,
@@ -276,3 +291,8 @@ def make_point_finger_agent(model: str | None = None, **kwargs: Any) -> QPAgent:
 def make_keep_orientation_agent(model: str | None = None, **kwargs: Any) -> QPAgent:
     """Registry factory ``qp_keep_orientation``: a strong C_rot towards the start (large cup bends)."""
     return QPAgent(model or "qp_keep_orientation", **kwargs)
+
+
+def make_robust_agent(model: str | None = None, **kwargs: Any) -> QPAgent:
+    """Registry factory ``qp_robust``: the paper's agent with the low-friction switches (the ``qp_robust`` preset)."""
+    return QPAgent(model or "qp_robust", **kwargs)

@@ -88,9 +88,34 @@ class ControlQPConfig:
     control period and per-step bounds.
 
     Attributes:
-        friction: block-table friction coefficient of the cones (eq. 9); None: the task's.
-        relaxed_friction: the coefficient of a second try when the QP is infeasible
-            (None: the task's); no second try unless it exceeds ``friction``.
+        friction: the block-table friction coefficient the agent is told, the cones'
+            (eq. 9); None: the task's nominal. The QP never solves with another.
+        friction_margin: the cones use ``(1 - friction_margin) * friction``: the plan's
+            forces are realised through a cup model with errors, and a plan on the cone's
+            edge slips when the true friction is the told one. The paper's choice: 0.
+        preload_weight: while the block is flat (estimate below ``preload_angle_deg``)
+            and the tilt's QP is infeasible, solve the flat block's QP instead: the block
+            rests on both bottom edges (a second contact mode, eq. 9 at all four ends,
+            eq. 13 with both), does not move, and this weight (J/N) on the far edge's
+            normal forces makes the wrist shape the cup's wrench to unload it, so that
+            the tilt starts within the cones. None: no such QP, the paper's choice (its
+            block always rides on the pivot edge alone).
+        preload_angle_deg: see ``preload_weight``.
+        threshold_relaxation: when the QP is infeasible, it is solved again with the
+            normal-force threshold (eq. 10) scaled by each factor in turn (not below
+            ``min_normal_force``). The paper's choice: () (no retry).
+        min_normal_force: the floor of a relaxed threshold, N.
+        step_fractions: then, still infeasible, solved again with the tilt goal (eq. 1)
+            scaled by each fraction in turn, at the most relaxed threshold; a fraction 0
+            asks only to hold the tilt while the forces move back within their limits.
+            The paper's choice: () (no retry).
+        cone_slack_weight: then, still infeasible, solved once more with the edge's cones
+            (eq. 9) softened: a slack of at most ``max_cone_slack`` (N) on each end's cone,
+            penalised by this weight (J/N), so that the plan violates them least and
+            moves the forces back within them (on a flat block the table's face holds it
+            meanwhile). None: no slack in the QP, the paper's choice. Still infeasible:
+            the agent holds.
+        max_cone_slack: see ``cone_slack_weight``, N.
         normal_force / late_normal_force: the pivot-edge normal-force threshold per
             end (eq. 10), N, before and after ``late_angle_deg`` of tilt.
         seal_margin: share of the seal's limits kept in reserve (eq. 8: A W <= (1 - m) b).
@@ -118,7 +143,14 @@ class ControlQPConfig:
     """
 
     friction: float | None = None
-    relaxed_friction: float | None = None
+    friction_margin: float = 0.0
+    preload_weight: float | None = None
+    preload_angle_deg: float = 1.0
+    threshold_relaxation: tuple[float, ...] = ()
+    min_normal_force: float = 0.5
+    step_fractions: tuple[float, ...] = ()
+    cone_slack_weight: float | None = None
+    max_cone_slack: float = 5.0
     normal_force: float = 4.0
     late_normal_force: float = 1.5
     late_angle_deg: float = 40.0
@@ -224,6 +256,23 @@ class QPAgentConfig:
         if len(c.force_change_weight) != 3 or len(c.force_weight) != 3 or len(c.velocity_weight) != 2:
             raise ConfigError("controller force weights need 3 values (edge, cup force, cup torque), "
                               "velocity_weight 2 (linear, angular)")
+        if c.friction is not None and c.friction <= 0.0:
+            raise ConfigError(f"controller.friction must be positive, got {c.friction}")
+        if not 0.0 <= c.friction_margin < 1.0:
+            raise ConfigError(f"controller.friction_margin must lie in [0, 1), got {c.friction_margin}")
+        if c.preload_weight is not None and c.preload_weight <= 0.0:
+            raise ConfigError(f"controller.preload_weight must be positive or null, got {c.preload_weight}")
+        if any(not 0.0 < f < 1.0 for f in c.threshold_relaxation):
+            raise ConfigError(f"controller.threshold_relaxation factors must lie in (0, 1), "
+                              f"got {c.threshold_relaxation}")
+        if any(not 0.0 <= f < 1.0 for f in c.step_fractions):
+            raise ConfigError(f"controller.step_fractions must lie in [0, 1), got {c.step_fractions}")
+        if c.cone_slack_weight is not None and c.cone_slack_weight <= 0.0:
+            raise ConfigError(f"controller.cone_slack_weight must be positive or null, got {c.cone_slack_weight}")
+        if c.max_cone_slack <= 0.0:
+            raise ConfigError(f"controller.max_cone_slack must be positive, got {c.max_cone_slack}")
+        if c.min_normal_force < 0.0:
+            raise ConfigError(f"controller.min_normal_force must be >= 0, got {c.min_normal_force}")
         if not 0.0 <= c.seal_margin < 1.0:
             raise ConfigError(f"controller.seal_margin must lie in [0, 1), got {c.seal_margin}")
         if not 0.0 < c.velocity_bound_fraction <= 1.0:

@@ -29,10 +29,12 @@ from agents.qp.fast_qp import CompiledQP, QPResult
 from agents.qp.kinematics import BlockState, BlockTiltKinematics
 from agents.qp.local_model import LocalCupModel
 from suction_gym.mechanics.contact import octagon_directions
-from suction_gym.mechanics.rotations import matrix_to_rotvec
+from suction_gym.mechanics.rotations import matrix_to_rotvec, skew
 from suction_gym.tasks import Task
 
 Array = NDArray[np.float64]
+#: DAQP's status for a primal infeasible problem.
+DAQP_INFEASIBLE = "daqp_exitflag_-1"
 
 
 
@@ -43,9 +45,12 @@ class ControlPlan:
 
     velocity: Array | None  # v (12)
     forces: Array | None  # lambda (12)
-    goal: float  # planned tilt increment, rad
-    normal_force: float  # threshold used (eq. 10), N
+    goal: float  # planned tilt increment of the problem solved (eq. 1), rad
+    normal_force: float  # threshold of the problem solved (eq. 10), N
     result: QPResult
+    friction: float = 1.0  # the cones' coefficient of the problem solved (eq. 9)
+    degradation: str = "none"  # "none", "preload", "threshold", "step", "soft_cone" or "hold": which problem gave it
+    cone_violation: float = 0.0  # N: the soft cones' largest slack (eq. 9 violated by it); 0 for the hard cones
 
 
 class ContactSchedule:
@@ -76,9 +81,10 @@ class TiltController(ContactSchedule):
     def __init__(self, kinematics: BlockTiltKinematics, task: Task, config: ControlQPConfig) -> None:
         self.kin = kinematics
         self.config = config
-        mu = float(task.friction if config.friction is None else config.friction)
+        told = float(task.friction if config.friction is None else config.friction)
+        mu = told * (1.0 - config.friction_margin)  # eq. 9's coefficient: the told friction less the margin
+        self.told_friction = told
         self.friction = mu
-        self.relaxed_friction = float(task.friction if config.relaxed_friction is None else config.relaxed_friction)
         self.velocity_bound = np.asarray(task.action_scale, dtype=np.float64) * config.velocity_bound_fraction
         v = cp.Variable(12, name="v")
         lam = cp.Variable(12, name="lambda")
@@ -118,10 +124,20 @@ class TiltController(ContactSchedule):
             + cp.quad_form(lam, np.diag(self.q_dlam)) - 2.0 * self.p_dlam @ lam  # eq. 16 (constant dropped)
             + cp.quad_form(v, np.diag(q_v)) + cp.quad_form(lam, np.diag(q_lam))  # eq. 17 regularisation
         )
+        variables = {"v": v, "lambda": lam}
+        cone_1, cone_2 = self.p_mu * lam[2], self.p_mu * lam[5]
+        self.p_slack_max: cp.Parameter | None = None
+        if config.cone_slack_weight is not None:
+            # the soft cones of the last retry: eq. 9 violated by at most p_slack_max (0: the hard cones)
+            slack = cp.Variable(2, name="cone_slack")
+            self.p_slack_max = cp.Parameter(nonneg=True, name="cone_slack_max")
+            cost = cost + config.cone_slack_weight * cp.sum(slack) + 1e-6 * cp.sum_squares(slack)
+            cone_1, cone_2 = cone_1 + slack[0], cone_2 + slack[1]
+            variables["cone_slack"] = slack
         constraints = [
             v[4] == self.p_goal,  # eq. 1: S_v v = v_goal, the tilt rate about the edge
-            self.p_mu * lam[2] >= directions @ lam[0:2],  # eq. 9: mu f_z > d_k . (f_x, f_y), edge end 1
-            self.p_mu * lam[5] >= directions @ lam[3:5],  # eq. 9: edge end 2
+            cone_1 >= directions @ lam[0:2],  # eq. 9: mu f_z > d_k . (f_x, f_y), edge end 1 (+ the soft slack)
+            cone_2 >= directions @ lam[3:5],  # eq. 9: edge end 2
             lam[2] >= self.p_threshold,  # eq. 10: normal force threshold
             lam[5] >= self.p_threshold,  # eq. 10
             seal_A @ lam[6:12] <= seal_b,  # eq. 8: the seal's wrench limits
@@ -138,12 +154,47 @@ class TiltController(ContactSchedule):
         if config.fixed_torsion:
             # the cup is 5-D compliant (Sec. 7.1): its twist about the contact normal does not change
             constraints.append(self.p_torsion @ v == 0)
+        if self.p_slack_max is not None:
+            constraints += [slack >= 0, slack <= self.p_slack_max]
         self.constraints = constraints
         self.problem = cp.Problem(cp.Minimize(cost), constraints)
-        self.qp = CompiledQP(self.problem, {"v": v, "lambda": lam})
+        self.qp = CompiledQP(self.problem, variables)
+        self.preload_qp: CompiledQP | None = None
+        #: whether an infeasible QP is retried (then a certified infeasibility skips the fallback backend)
+        self.retries = bool(config.threshold_relaxation or config.step_fractions or config.preload_weight is not None
+                            or config.cone_slack_weight is not None)
+        if config.preload_weight is not None:
+            # the flat block on its face (a second contact mode): the far bottom edge's ends carry
+            # forces too, the block does not move, and the plan unloads the far edge (see plan())
+            far = cp.Variable(6, name="far_edge_forces")
+            self.p_Tfar = cp.Parameter((6, 6), name="T_far")
+            preload_cost = cost + config.preload_weight * (far[2] + far[5]) + 1e-6 * cp.sum_squares(far)
+            preload_constraints = [
+                v[0:6] == 0,  # the block stays flat
+                self.p_mu * lam[2] >= directions @ lam[0:2],  # eq. 9 at the pivot edge's ends
+                self.p_mu * lam[5] >= directions @ lam[3:5],
+                self.p_mu * far[2] >= directions @ far[0:2],  # eq. 9 at the far edge's ends
+                self.p_mu * far[5] >= directions @ far[3:5],
+                lam[2] >= self.p_threshold, lam[5] >= self.p_threshold,  # eq. 10: the pivot edge stays loaded
+                far[2] >= 0, far[5] >= 0,  # the far edge presses, or lets go
+                seal_A @ lam[6:12] <= seal_b,  # eq. 8
+                v[6:12] <= vb,  # eq. 12
+                v[6:12] >= -vb,
+                self.p_To @ lam + self.p_Tfar @ far + gravity == 0,  # eq. 13 with both edges
+                lam[6:12] == self.p_KJ @ v + self.p_W,  # eq. 14
+            ]
+            if config.max_push_force is not None:
+                preload_constraints.append(lam[8] <= config.max_push_force)
+            if config.planar_wrist:
+                preload_constraints.append(v[[7, 9, 11]] == 0)
+            if config.fixed_torsion:
+                preload_constraints.append(self.p_torsion @ v == 0)
+            self.preload_problem = cp.Problem(cp.Minimize(preload_cost), preload_constraints)
+            self.preload_qp = CompiledQP(self.preload_problem, {"v": v, "lambda": lam, "far": far})
+            far_object = np.asarray(kinematics.edge_points_object, dtype=np.float64) * np.array([-1.0, 1.0, 1.0])
+            self._far_edge_object = far_object
         self.previous_forces: Array | None = None
         self.initial_wrist_rotation: Array | None = None
-        self.relaxed = False
         self._threshold = float(config.normal_force)
         self._energy_row = kinematics.potential_energy_row()
 
@@ -175,30 +226,91 @@ class TiltController(ContactSchedule):
         self._threshold = self.threshold(s.angle)
         self.qp.set(self.p_threshold, self._threshold)
         self.qp.set(self.p_mu, self.friction)
+        if self.p_slack_max is not None:
+            self.qp.set(self.p_slack_max, 0.0)  # the hard cones
         return goal
 
     def plan(self, s: BlockState, W: Array, local: LocalCupModel, reference: float, backend: str = "daqp",
              fallback: str | None = None) -> ControlPlan:
         """Solve the control QP at state s towards ``reference`` (rad).
 
-        When it is infeasible with the cautious friction cone, it is solved once more
-        with ``relaxed_friction`` (if larger) before giving up.
+        When it is infeasible it is solved again, first with the normal-force threshold
+        relaxed (``threshold_relaxation``), then with a shorter tilt step
+        (``step_fractions``); then, while the block is still flat (``preload_weight``
+        set, estimate below ``preload_angle_deg``), the flat block's problem is solved
+        instead (:meth:`_preload`): the block rests on both bottom edges, does not move,
+        and the wrist shapes the cup's wrench to unload the far edge, within every cone,
+        until the tilt's problem is feasible; then (``cone_slack_weight`` set) with the edge's cones
+        softened by a penalised slack of at most ``max_cone_slack``: the plan that
+        violates them least, moving the forces back within them. The plan says which
+        problem gave it (``degradation``, ``goal``, ``normal_force``, ``friction``,
+        ``cone_violation``). None solved: ``velocity`` None, hold.
         """
+        c = self.config
         goal = self.set_parameters(s, W, local, reference)
-        result = self._solve(backend, fallback)
-        self.relaxed = False
-        if not result.ok and self.relaxed_friction > self.friction:
-            self.qp.set(self.p_mu, self.relaxed_friction)
-            self.relaxed = True
-            result = self._solve(backend, fallback)
+        threshold = self._threshold
+        result = self._solve(backend, fallback, retry=self.retries)
+        degradation = "none"
         if not result.ok:
-            return ControlPlan(None, None, goal, self._threshold, result)
+            for factor in c.threshold_relaxation:
+                relaxed = max(factor * self._threshold, c.min_normal_force)
+                if relaxed >= threshold:
+                    continue
+                threshold = relaxed
+                self.qp.set(self.p_threshold, threshold)
+                result = self._solve(backend, fallback, retry=True)
+                if result.ok:
+                    degradation = "threshold"
+                    break
+        if not result.ok:
+            full_goal = goal
+            for fraction in c.step_fractions:
+                goal = fraction * full_goal
+                self.qp.set(self.p_goal, goal)
+                result = self._solve(backend, fallback, retry=True)
+                if result.ok:
+                    degradation = "step"
+                    break
+        if not result.ok and self.preload_qp is not None and s.angle < np.deg2rad(c.preload_angle_deg):
+            plan = self._preload(s, threshold, backend, fallback)
+            if plan is not None:
+                return plan
+        if not result.ok and self.p_slack_max is not None:
+            self.qp.set(self.p_slack_max, c.max_cone_slack)
+            result = self._solve(backend, fallback, retry=True)
+            if result.ok:
+                degradation = "soft_cone"
+        if not result.ok:
+            return ControlPlan(None, None, goal, threshold, result, self.friction, "hold")
         forces = result.values["lambda"]
         self.previous_forces = forces
-        return ControlPlan(result.values["v"], forces, goal, self._threshold, result)
+        violation = float(np.max(result.values["cone_slack"])) if degradation == "soft_cone" else 0.0
+        return ControlPlan(result.values["v"], forces, goal, threshold, result, self.friction, degradation, violation)
 
-    def _solve(self, backend: str, fallback: str | None) -> QPResult:
+    def _preload(self, s: BlockState, threshold: float, backend: str, fallback: str | None) -> ControlPlan | None:
+        """The flat block's plan: both bottom edges hold it, the wrist shapes the cup's wrench to unload the far one."""
+        qp = self.preload_qp
+        assert qp is not None
+        qp.copy_parameters(self.qp)  # the tilt's problem's values, its threshold the last one tried
+        far = s.object_position + self._far_edge_object @ s.object_rotation.T
+        T = np.zeros((6, 6))
+        for end in (0, 1):
+            T[0:3, 3 * end:3 * end + 3] = np.eye(3)
+            T[3:6, 3 * end:3 * end + 3] = skew(far[end] - s.object_position)
+        qp.set(self.p_Tfar, T)
+        result = qp.solve(backend)
+        if not result.ok and result.status != DAQP_INFEASIBLE and fallback is not None and fallback != backend:
+            result = qp.solve(fallback)
+        if not result.ok:
+            return None
+        forces = result.values["lambda"]
+        self.previous_forces = forces
+        return ControlPlan(result.values["v"], forces, 0.0, threshold, result, self.friction, "preload")
+
+    def _solve(self, backend: str, fallback: str | None, retry: bool = False) -> QPResult:
         result = self.qp.solve(backend)
+        if retry and result.status == DAQP_INFEASIBLE:
+            return result  # certified infeasible, and retries follow: the fallback would only confirm it
         if not result.ok and fallback is not None and fallback != backend:
             result = self.qp.solve(fallback)
         return result

@@ -143,6 +143,12 @@ class CompiledQP:
             self._param_vec[start:stop] = np.ravel(value, order="F")
         self._values[param.id] = value
 
+    def copy_parameters(self, other: CompiledQP) -> None:
+        """Give the Parameters this problem shares with ``other`` the values ``other`` has."""
+        for param_id, value in other._values.items():
+            if param_id in self._param_slices:
+                self.set(self._param_slices[param_id][0], value)
+
     def sync_parameters(self) -> None:
         """Copy the values given by :meth:`set` into the cvxpy Parameters."""
         for param_id, value in self._values.items():
