@@ -35,7 +35,7 @@ ROOT = Path(__file__).resolve().parent.parent
 
 def test_presets_are_listed() -> None:
     assert available_tasks() == ["heavy", "light"]
-    assert available_agent_presets() == ["open_loop", "qp", "qp_keep_orientation", "qp_point_finger"]
+    assert available_agent_presets() == ["open_loop", "qp", "qp_keep_orientation", "qp_point_finger", "qp_robust"]
     assert available_rigs() == ["twin"]
 
 

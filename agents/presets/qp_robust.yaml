@@ -8,7 +8,6 @@ controller:
   friction_margin: 0.15      # the cones at 0.85 x 0.4: the cup model's errors move the realised forces
   normal_force: 1.5          # eq. 10 per edge end, N: pressing the pivot costs friction (the paper's 4 N)
   late_normal_force: 1.0     # (the paper's 1.5 N)
-  threshold_relaxation: [0.5]   # infeasible: retry with eq. 10's threshold halved...
-  min_normal_force: 0.5      # ...but not below 0.5 N per edge end
+  threshold_relaxation: [0.5]   # infeasible: retry with eq. 10's threshold halved (not below min_normal_force)
   step_fractions: [0.5, 0.0] # still infeasible: half the tilt step, then hold the tilt
   preload_weight: 1.0        # still infeasible on the flat block: its QP unloads the far edge first (J per N)
