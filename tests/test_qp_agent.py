@@ -266,7 +266,7 @@ def _steps(agent: QPAgent, env: gym.Env, n: int, seed: int = 0) -> list[dict]:
 
 def test_told_friction_is_the_friction_solved_with(dataset) -> None:
     """Told mu = 0.5 the plans keep the cones at 0.5, with no second try at another mu."""
-    from agents.qp.controller import octagon_directions
+    from suction_gym.mechanics.contact import octagon_directions
 
     env = gym.make(ENV_ID, task="light", perturbation={"friction": 0.5})
     agent = QPAgent(controller={"friction": 0.5}, **QUIET)
