@@ -14,16 +14,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-import suction_gym  # noqa: E402, F401  (registers the environments)
-from agents.qp.agent import QPAgent  # noqa: E402
+import suction_gym  # noqa: F401  (registers the environments)
+from agents.qp.agent import QPAgent
 
 BACKENDS = ("daqp", "clarabel", "cvxopt")
 

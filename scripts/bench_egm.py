@@ -23,25 +23,21 @@ import contextlib
 import math
 import multiprocessing as mp
 import socket
-import sys
 import time
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from suction_gym.hardware.drivers import egm_pb  # noqa: E402
-from suction_gym.hardware.drivers.egm import (  # noqa: E402
+from suction_gym.hardware.drivers import egm_pb
+from suction_gym.hardware.drivers.egm import (
     EGM_CYCLE,
     EgmClient,
     EgmConfig,
     encode_robot,
 )
-from suction_gym.hardware.drivers.netutil import enable_rx_timestamps, recv_timestamped, set_realtime  # noqa: E402
-from suction_gym.hardware.geometry import Pose  # noqa: E402
-from suction_gym.hardware.real.safety import SafetyConfig  # noqa: E402
+from suction_gym.hardware.drivers.netutil import enable_rx_timestamps, recv_timestamped, set_realtime
+from suction_gym.hardware.geometry import Pose
+from suction_gym.hardware.real.safety import SafetyConfig
 
 
 def _probe(address: tuple[str, int], cycles: int, priority: int | None, out: Any) -> None:
@@ -153,7 +149,6 @@ def _env_row(args: argparse.Namespace) -> tuple[str, dict[str, Any]]:
 
 
 def _agent(name: str) -> Any:
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
     if name == "qp":
         from agents.qp.agent import QPAgent
 

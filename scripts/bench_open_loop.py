@@ -13,17 +13,14 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 import time
 from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-import suction_gym  # noqa: E402, F401  (registers the environments)
-from agents.baselines.open_loop import OpenLoopAgent, OpenLoopPlanner  # noqa: E402
+import suction_gym  # noqa: F401  (registers the environments)
+from agents.baselines.open_loop import OpenLoopAgent, OpenLoopPlanner
 
 #: The paper's figure: the open-loop optimisation took about a minute in MATLAB.
 PAPER_SECONDS = 60.0

@@ -7,20 +7,17 @@ from __future__ import annotations
 
 import argparse
 import os
-import sys
 from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-import gymnasium as gym  # noqa: E402
-import imageio.v2 as imageio  # noqa: E402
-from tqdm import tqdm  # noqa: E402
+import gymnasium as gym
+import imageio.v2 as imageio
+from tqdm import tqdm
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-import suction_gym  # noqa: E402, F401
-from agents.registry import AGENTS, make_agent  # noqa: E402
-from scripts.evaluate import parse_sets  # noqa: E402
+import suction_gym  # noqa: F401
+from agents.registry import AGENTS, make_agent
+from suction_gym.cli import parse_sets
 
 
 def main() -> None:

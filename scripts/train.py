@@ -1,51 +1,9 @@
-"""Train an SB3 agent (SAC, TD3, PPO; pure or residual) on suction_gym/BlockTilt-v0.
+"""Train an SB3 agent (SAC, TD3, PPO; pure or residual) on suction_gym/BlockTilt-v0 (``--help``).
 
-Examples::
-
-    python scripts/train.py --config configs/train/residual_sac.yaml
-    python scripts/train.py --config configs/train/sac.yaml --timesteps 20000 --seed 1 --out runs/sac_short
-    python scripts/train.py --config configs/train/sac.yaml --out runs/sac_short --resume --timesteps 40000
-    python scripts/evaluate.py --agent residual --model runs/residual_sac_s0/best/best_model.zip
-
-The run folder (default ``runs/<config name>_s<seed>``) holds the resolved config,
-logs (TensorBoard if installed), checkpoints, the best model of the evaluation and the
-final model; see :mod:`agents.rl.train`.
+The same command as ``suction-gym-train``; its code is :mod:`agents.experiments.cli.train`.
 """
 
-from __future__ import annotations
-
-import argparse
-import sys
-from pathlib import Path
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from agents.rl.train import default_run_dir, load_train_config, tensorboard_available, train  # noqa: E402
-
-
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--config", required=True, help="training config YAML (configs/train/*.yaml)")
-    parser.add_argument("--timesteps", type=int, default=None, help="override n_timesteps")
-    parser.add_argument("--seed", type=int, default=None, help="override seed")
-    parser.add_argument("--out", default=None, help="run folder (default runs/<config name>_s<seed>)")
-    parser.add_argument("--resume", action="store_true", help="continue the run in --out from its latest save")
-    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
-    args = parser.parse_args(argv)
-
-    overrides = {}
-    if args.timesteps is not None:
-        overrides["n_timesteps"] = args.timesteps
-    if args.seed is not None:
-        overrides["seed"] = args.seed
-    config = load_train_config(args.config, overrides)
-    run_dir = Path(args.out) if args.out else default_run_dir(args.config, config.seed)
-    if not tensorboard_available():
-        print("tensorboard is not installed: logging CSV only (pip install tensorboard)")
-    model = train(config, run_dir, resume=args.resume, progress=not args.no_progress)
-    print(f"trained {config.algo} to {model.num_timesteps} steps; run folder {run_dir}")
-    return 0
-
+from agents.experiments.cli.train import cli, main  # noqa: F401  (main: for tests)
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    raise SystemExit(cli())

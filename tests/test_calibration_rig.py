@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import dataclasses
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -18,8 +17,6 @@ from suction_gym.calibration.rig import (
 )
 from suction_gym.config import ConfigError, from_dict
 from suction_gym.mechanics.contact import tool_wrench_to_contact
-
-SCRIPTS = Path(__file__).resolve().parents[1] / "scripts"
 
 
 @pytest.fixture(scope="module")
@@ -151,8 +148,7 @@ def test_rig_config_refuses_unknown_keys_and_bad_values() -> None:
 
 
 def test_calibrate_script_writes_a_data_set(tmp_path: Path) -> None:
-    sys.path.insert(0, str(SCRIPTS.parent))
-    from scripts.calibrate import main
+    from suction_gym.cli.calibrate import main
 
     out = tmp_path / "cal.npz"
     assert main(["--samples", "8", "--seed", "5", "--out", str(out), "--no-progress"]) == 0

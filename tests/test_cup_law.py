@@ -4,9 +4,7 @@ from __future__ import annotations
 
 import copy
 import hashlib
-import importlib.util
 import json
-import sys
 from pathlib import Path
 
 import mujoco
@@ -240,16 +238,9 @@ def test_reproduces_the_real_data(law: CupLaw) -> None:
 @requires_data
 @pytest.mark.slow
 def test_fit_script_holdout() -> None:
-    """Refit on 80 % with the script's procedure and score the untouched 20 %."""
-    script = Path(__file__).resolve().parents[1] / "scripts" / "fit_cup_law.py"
-    spec = importlib.util.spec_from_file_location("fit_cup_law", script)
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module  # dataclasses look their module up by name
-    try:
-        spec.loader.exec_module(module)
-    finally:
-        del sys.modules[spec.name]
+    """Refit on 80 % with the fit's procedure and score the untouched 20 %."""
     from suction_gym.mechanics.cup_kinematics import displacement_to_joints, joint_forces_from_wrench
+    from suction_gym.sim import cup_law_fit as module
 
     X, W = load_real_calibration(default_real_data_path())
     q = displacement_to_joints(X)

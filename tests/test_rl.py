@@ -2,9 +2,7 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
-import sys
 from pathlib import Path
 from typing import Any
 
@@ -29,17 +27,6 @@ TRAIN_CONFIGS = Path(__file__).resolve().parent.parent / "configs" / "train"
 RANGES = {"table_z_offset": [-0.003, 0.003], "cup_stiffness_scale": [0.5, 1.5], "mass_scale": [1.0, 10.0],
           "friction": [0.5, 1.0], "ft_bias": [[-0.3] * 3 + [-0.005] * 3, [0.3] * 3 + [0.005] * 3]}
 th.set_num_threads(1)
-
-
-def _script(name: str) -> Any:
-    """A module of scripts/ (not a package on the test path), imported from its file."""
-    path = Path(__file__).resolve().parents[1] / "scripts" / f"{name}.py"
-    spec = importlib.util.spec_from_file_location(f"_script_{name}", path)
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module  # dataclasses in the script look their module up
-    spec.loader.exec_module(module)
-    return module
 
 
 def _qp_available() -> bool:
@@ -196,7 +183,8 @@ def test_burn_in_refuses_on_policy_and_pure_runs(tmp_path: Path) -> None:
 # ---------------------------------------------------------------------- training runs and evaluate.py
 @pytest.mark.parametrize(("agent", "residual"), [("residual", True), ("sac", False)])
 def test_short_training_run_writes_a_model_that_evaluate_runs(tmp_path: Path, agent: str, residual: bool) -> None:
-    evaluate_main, train_main = _script("evaluate").main, _script("train").main
+    from agents.experiments.cli.evaluate import main as evaluate_main
+    from agents.experiments.cli.train import main as train_main
 
     config_file = tmp_path / "small.yaml"
     config_file.write_text(yaml.safe_dump(_small_config("sac", pure=not residual)))

@@ -1,0 +1,171 @@
+"""Evaluate an agent on the block-tilt task and write the results.
+
+The README's main job. Examples::
+
+    python scripts/evaluate.py                                # default agent on the light block
+    python scripts/evaluate.py --agent scripted --task heavy --episodes 5
+    python scripts/evaluate.py --set table_z_offset=0.002 --set friction=0.7 --json out.json
+    python scripts/evaluate.py --agent qp --suite paper --episodes 1   # the paper's experiments + figures
+    python scripts/evaluate.py --suite paper --only "open loop|point finger"  # some rows only
+
+Writes ``results.json`` and ``results.md`` into ``--out`` (default ``outputs/evaluate``).
+``--suite paper`` also runs the paper's comparisons (Sec. 7.4) with their own agents:
+the open-loop baseline under the same calibration errors, the point finger at the
+offsets the mechanics pick (``docs/point_finger.md``) and the large-deformation run
+(:mod:`agents.experiments.paper`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import re
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+from tqdm import tqdm
+
+import suction_gym  # noqa: F401  (registers the environments)
+from agents.registry import AGENTS, make_agent
+from suction_gym.cli import UsageError, parse_sets, run
+from suction_gym.evaluation import markdown_table, run_episodes, strip_traces, summarise_episodes
+
+DEFAULT_AGENT = "qp"
+DEFAULT_RIG = "twin"
+
+
+def make_real_env(rig_name: str, twin: bool, agent: Any) -> tuple[gym.Env, Any]:
+    """The real-hardware env for a rig config; with ``twin``, its loopback twin too.
+
+    The block's angle in the real env's info comes from the agent's estimator when it has
+    one (the QP agent's ``info["estimated_angle"]``): a real rig does not measure it.
+    """
+    from suction_gym.hardware.config import load_rig_config
+
+    rig = load_rig_config(rig_name)
+    server, overrides = None, None
+    if twin:
+        from suction_gym.hardware.twin import Twin
+
+        server = Twin(rig).start()
+        overrides = server.rig_overrides()
+
+    def estimator(obs: Any) -> float | None:
+        return getattr(agent, "info", {}).get("estimated_angle")
+
+    env = gym.make("suction_gym/BlockTiltReal-v0", config=rig, overrides=overrides, angle_estimator=estimator)
+    return env, server
+
+
+def parser() -> argparse.ArgumentParser:
+    """The command line's options."""
+    p = argparse.ArgumentParser(prog="evaluate", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--agent", default=DEFAULT_AGENT, choices=sorted(AGENTS))
+    p.add_argument("--model", default=None, help="saved model for learned agents")
+    p.add_argument("--task", default="light")
+    p.add_argument("--finger-offset", type=float, default=None, help="m, towards the pivot edge")
+    p.add_argument("--tilt-direction", default="cw", choices=["cw", "ccw"])
+    p.add_argument("--target-angle", type=float, default=60.0, help="deg")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="a perturbation, e.g. table_z_offset=0.002 (repeatable)")
+    p.add_argument("--episodes", type=int, default=3)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", default="outputs/evaluate")
+    p.add_argument("--json", default=None, help="also write the results JSON here")
+    p.add_argument("--env", default="sim", choices=["sim", "real"],
+                   help="sim: BlockTilt-v0; real: BlockTiltReal-v0 on the rig of --config")
+    p.add_argument("--config", default=None,
+                   help=f"with --env real: rig preset name or a YAML path (default {DEFAULT_RIG})")
+    p.add_argument("--twin", action="store_true",
+                   help="with --env real: serve the rig's loopback digital twin in this process")
+    p.add_argument("--suite", default=None, choices=["paper"],
+                   help="run a scenario suite instead of one scenario (paper: Sec. 7.4's experiments)")
+    p.add_argument("--only", default=None, metavar="REGEX",
+                   help="with --suite: run only the scenarios whose name matches")
+    p.add_argument("--no-baselines", action="store_true",
+                   help="with --suite paper: leave out the comparison rows (open loop, point finger, large bend)")
+    return p
+
+
+def _check(args: argparse.Namespace) -> re.Pattern[str] | None:
+    """Options that argparse cannot check alone; the compiled ``--only``."""
+    if args.episodes < 1:
+        raise UsageError(f"--episodes must be at least 1, got {args.episodes}")
+    if args.env != "real" and (args.config is not None or args.twin):
+        raise UsageError("--config and --twin apply to --env real only")
+    if args.suite is None and (args.only is not None or args.no_baselines):
+        raise UsageError("--only and --no-baselines apply to --suite only")
+    if args.suite is not None and args.env == "real":
+        raise UsageError("--suite runs in simulation only; leave out --env real")
+    if args.only is None:
+        return None
+    try:
+        return re.compile(args.only)
+    except re.error as error:
+        raise UsageError(f"--only {args.only!r} is not a regular expression: {error}") from error
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Evaluate; raises on bad input (see :func:`cli`)."""
+    args = parser().parse_args(argv)
+    only = _check(args)
+    if args.suite == "paper":
+        return _suite(args, only)
+
+    perturbation = parse_sets(args.set)
+    agent = make_agent(args.agent, args.model)
+    twin = None
+    if args.env == "real":
+        rig = args.config or DEFAULT_RIG
+        env, twin = make_real_env(rig, args.twin, agent)
+        name = f"{args.agent}:real:{Path(rig).stem}"
+    else:
+        env = gym.make("suction_gym/BlockTilt-v0", task=args.task, finger_offset=args.finger_offset,
+                       tilt_direction=args.tilt_direction, target_angle_deg=args.target_angle,
+                       perturbation=perturbation)
+        name = f"{args.agent}:{args.task}" + "".join(f" {k}={v}" for k, v in perturbation.items())
+    try:
+        seeds = range(args.seed, args.seed + args.episodes)
+        with tqdm(total=args.episodes, desc=name, unit="episode") as bar:
+            episodes = run_episodes(env, agent, seeds, bar=bar)
+    finally:
+        env.close()
+        if twin is not None:
+            twin.stop()
+    row = summarise_episodes(episodes, name)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    results = {"rows": [row], "episodes": {name: strip_traces(episodes)}}
+    (out / "results.json").write_text(json.dumps(results, indent=2))
+    (out / "results.md").write_text(markdown_table([row]))
+    if args.json:
+        Path(args.json).write_text(json.dumps(results, indent=2))
+    print(markdown_table([row]))
+    print(f"wrote {out / 'results.json'} and {out / 'results.md'}")
+    return 0
+
+
+def _suite(args: argparse.Namespace, only: re.Pattern[str] | None) -> int:
+    """``--suite paper``: every scenario, results.json, results.md and the figures."""
+    from agents.experiments.paper import run_paper_suite, select_scenarios
+
+    scenarios, rows = select_scenarios(only, not args.no_baselines, args.target_angle)
+    if not scenarios and not rows:
+        raise UsageError(f"--only {args.only!r} matches no scenario of the paper suite")
+    report = run_paper_suite(args.agent, Path(args.out), args.episodes, args.seed, args.target_angle, only,
+                             not args.no_baselines, args.model, Path(args.json) if args.json else None)
+    print(report.comparison)
+    print(report.table)
+    if report.baseline_table:
+        print(report.baseline_table)
+        print(report.baseline_comparison)
+    print(f"wrote {', '.join(str(f) for f in report.files)}")
+    return 0
+
+
+def cli(argv: Sequence[str] | None = None) -> int:
+    """The ``suction-gym-evaluate`` entry point: :func:`main`, a user error as one line and exit status 2."""
+    return run(main, argv)

@@ -1,0 +1,101 @@
+"""RL study: residual SAC against SAC from scratch and the base agent (:mod:`agents.experiments.rl_study`).
+
+Writes ``rl_study.json`` (all numbers and settings), ``rl_study.md`` and ``rl_study.png``
+into ``--out`` (default ``outputs/rl_study``); ``--docs`` writes the committed study in
+``docs/`` instead. Examples::
+
+    python scripts/study_rl.py                      # base qp (the paper's agent)
+    python scripts/study_rl.py --base scripted --workers 2
+    python scripts/study_rl.py --render docs/rl_study.json   # only re-render the page and the plot
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from agents.experiments.rl_study import (
+    EVAL_SEED,
+    METHODS,
+    markdown,
+    run_study,
+    study_settings,
+    write_pages,
+    write_report,
+)
+from suction_gym.cli import UsageError, run
+
+#: Where the committed study lives (``--docs``).
+DOCS_DIR = Path("docs")
+
+
+def parser() -> argparse.ArgumentParser:
+    """The command line's options."""
+    p = argparse.ArgumentParser(prog="study_rl", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--base", default="qp", choices=["qp", "scripted"], help="the base agent")
+    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    p.add_argument("--residual-steps", type=int, default=12_000)
+    p.add_argument("--scratch-steps", type=int, default=36_000)
+    p.add_argument("--eval-every", type=int, default=3_000)
+    p.add_argument("--eval-episodes", type=int, default=30)
+    p.add_argument("--eval-seed", type=int, default=EVAL_SEED, help="first seed of the evaluation episodes")
+    p.add_argument("--nominal-episodes", type=int, default=5)
+    p.add_argument("--alpha", type=float, default=0.1)
+    p.add_argument("--burn-in-steps", type=int, default=2_000)
+    p.add_argument("--learning-starts", type=int, default=500)
+    p.add_argument("--net-arch", default="64,64", help="hidden layer sizes, comma-separated")
+    p.add_argument("--batch-size", type=int, default=128)
+    p.add_argument("--residual-config", default=None, help="residual SAC config (configs/train/residual_sac.yaml)")
+    p.add_argument("--scratch-config", default=None, help="from-scratch SAC config (configs/train/sac.yaml)")
+    p.add_argument("--methods", nargs="+", default=list(METHODS), choices=list(METHODS))
+    p.add_argument("--workers", type=int, default=1, help="parallel processes (one torch thread each)")
+    where = p.add_mutually_exclusive_group()
+    where.add_argument("--out", default=None, help="folder of rl_study.{json,md,png} (default outputs/rl_study)")
+    where.add_argument("--docs", action="store_true",
+                       help=f"regenerate the committed study: write into {DOCS_DIR}/ instead of --out")
+    p.add_argument("--runs-dir", default="outputs/rl_study", help="the runs' folders (models, logs)")
+    p.add_argument("--progress", action="store_true", help="progress bars (workers 1)")
+    p.add_argument("--note", action="append", default=[], help="a paragraph for the page's Notes (repeatable)")
+    p.add_argument("--reuse", default=None, metavar="JSON",
+                   help="take finished runs from an earlier rl_study.json whose settings for them match")
+    p.add_argument("--render", default=None, metavar="JSON",
+                   help="only rewrite rl_study.md and rl_study.png into the output folder from an rl_study.json")
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the study; raises on bad input (see :func:`cli`)."""
+    args = parser().parse_args(argv)
+    out = DOCS_DIR if args.docs else Path(args.out or "outputs/rl_study")
+    if args.render:
+        write_pages(json.loads(Path(args.render).read_text()), out)
+        print(f"wrote {out / 'rl_study.md'} and {out / 'rl_study.png'}")
+        return 0
+    try:
+        net_arch = [int(n) for n in args.net_arch.split(",")]
+    except ValueError as error:
+        raise UsageError(f"--net-arch expects comma-separated layer sizes, got {args.net_arch!r}") from error
+    if args.workers < 1:
+        raise UsageError(f"--workers must be at least 1, got {args.workers}")
+    settings = study_settings(
+        base=args.base, seeds=args.seeds, residual_steps=args.residual_steps, scratch_steps=args.scratch_steps,
+        eval_every=args.eval_every, eval_episodes=args.eval_episodes, eval_seed=args.eval_seed,
+        nominal_episodes=args.nominal_episodes, alpha=args.alpha, burn_in_steps=args.burn_in_steps,
+        learning_starts=args.learning_starts, net_arch=net_arch, batch_size=args.batch_size, workers=args.workers,
+        runs_dir=args.runs_dir, progress=args.progress, residual_config=args.residual_config,
+        scratch_config=args.scratch_config)
+    command = " ".join(argv if argv is not None else sys.argv[1:])
+    report = run_study(settings, args.methods, args.reuse, args.note, command)
+    files = write_report(report, out)
+    print(markdown(report))
+    print(f"wrote {', '.join(str(f) for f in files)} in {report['wall_time_min']:.1f} min")
+    return 0
+
+
+def cli(argv: Sequence[str] | None = None) -> int:
+    """The ``suction-gym-study-rl`` entry point: :func:`main`, a user error as one line and exit status 2."""
+    return run(main, argv)

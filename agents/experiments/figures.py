@@ -1,0 +1,156 @@
+"""The paper's figures from a suite's episodes: Fig. 3 (angles), Fig. 4 and 5 (contact wrenches), step times.
+
+Each function takes the episodes (with their traces) of :func:`agents.experiments.paper.run_paper_suite`
+by scenario name and writes PNGs (matplotlib's Agg backend, no display needed).
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from agents.experiments.paper import PAPER_CALIBRATION_ERRORS
+
+
+def baseline_figures(out: Path, episodes: dict[str, list[dict[str, Any]]],
+                     baseline_rows: list[dict[str, Any]]) -> list[Path]:
+    """Fig. 5 (contact wrenches, closed against open loop, at -2 mm and +2 mm) and the point finger's map."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    written = []
+    runs = {f"{loop} loop, table {err}": episodes.get(name, [])
+            for err in ("-2 mm", "+2 mm")
+            for loop, name in (("closed", f"light, table {err}"), ("open", f"open loop, light, table {err}"))}
+    if any(runs.values()):
+        fig, axes = plt.subplots(2, 3, figsize=(12, 6), sharex=True)
+        labels = ("Fx (N)", "Fy (N)", "Fz (N, push > 0)", "Tx (N mm)", "Ty (N mm)", "Tz (N mm)")
+        styles = {"closed": "-", "open": "--"}
+        for name, episode_runs in runs.items():
+            if not episode_runs:
+                continue
+            wrench = np.array(episode_runs[0]["trace"]["contact_wrench"])
+            wrench[:, 3:] *= 1e3
+            color = "tab:blue" if "-2 mm" in name else "tab:red"
+            for k, axis in enumerate(axes.flat):
+                axis.plot(wrench[:, k], styles[name.split()[0]], color=color, label=name)
+        for k, axis in enumerate(axes.flat):
+            axis.set(ylabel=labels[k], xlabel="time step" if k >= 3 else None)
+        axes.flat[-1].legend(fontsize=8)
+        fig.suptitle("contact wrench, closed loop (QP agent) against open loop (light block; "
+                     "the paper's -2 mm is our table +2 mm)")
+        fig.tight_layout()
+        written.append(out / "fig5_open_loop_wrenches.png")
+        fig.savefig(written[-1], dpi=120)
+        plt.close(fig)
+    finger = [r for r in baseline_rows
+              if r["scenario"].startswith("point finger, finger") and "told" not in r["scenario"]]
+    if finger:
+        from agents.baselines.point_finger_mechanics import PointFingerMechanics
+        from suction_gym.tasks import load_task_config, make_task
+
+        task = make_task(load_task_config("light"), effector="point_finger")
+        mech = PointFingerMechanics.from_task(task)
+        a = float(task.block_size[0])
+        offsets = np.linspace(-(a / 2 - 0.01245), a / 2 - 0.01245, 121)
+        fig, ax = plt.subplots(figsize=(6, 3.8))
+        ax.plot(1e3 * offsets, [mech.required_friction(0.0, d) for d in offsets],
+                label="friction needed to start (θ = 0)")
+        ax.axhline(task.finger_friction, color="k", linestyle="--", label=f"finger friction {task.finger_friction:g}")
+        for r in finger:
+            offset = float(re.search(r"finger ([-+0-9.]+) mm", r["scenario"]).group(1)) * 1e-3
+            ok = r["success_rate"] > 0.5
+            ax.plot(1e3 * offset, mech.required_friction(0.0, offset), "o" if ok else "x",
+                    color="tab:green" if ok else "tab:red", markersize=8)
+        ax.plot([], [], "o", color="tab:green", label="point finger tilted it (sim)")
+        ax.plot([], [], "x", color="tab:red", label="point finger failed (sim)")
+        ax.set(xlabel="finger offset towards the pivot edge (mm)", ylabel="μ_f needed",
+               title="push-only point finger, light block (docs/point_finger.md)")
+        ax.legend(fontsize=8)
+        fig.tight_layout()
+        written.append(out / "point_finger_mechanics.png")
+        fig.savefig(written[-1], dpi=120)
+        plt.close(fig)
+    return written
+
+
+def suite_figures(out: Path, episodes: dict[str, list[dict[str, Any]]]) -> list[Path]:
+    """Fig. 3 (angles per step), Fig. 4 (contact wrenches under calibration errors), step times."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    written = []
+    nominal = episodes.get("light", [])
+    if nominal:
+        fig, (ax, ax_err) = plt.subplots(1, 2, figsize=(10, 3.6))
+
+        def aligned(e: dict[str, Any]) -> dict[str, np.ndarray]:
+            # act() estimates the angle at the observation it gets, i.e. before the step
+            actual = np.rad2deg(np.asarray(e["trace"]["angle"]))
+            out = {"actual": actual, "desired": np.rad2deg(np.asarray(e["trace"]["reference"]))}
+            if "estimated_angle" in e["trace"]:
+                before = np.concatenate([[0.0], actual[:-1]])
+                out["estimated"] = np.rad2deg(np.asarray(e["trace"]["estimated_angle"]))
+                out["estimation error"] = before - out["estimated"]
+            out["execution error"] = actual - out["desired"]
+            return out
+
+        series = [aligned(e) for e in nominal]
+        n = min(len(v["actual"]) for v in series)
+        for label in ("actual", "estimated", "desired"):
+            if all(label in v for v in series):
+                steps = np.arange(n) - (1 if label == "estimated" else 0)  # estimates: before the step
+                ax.plot(steps, np.mean([v[label][:n] for v in series], axis=0), label=label)
+        ax.set(xlabel="time step", ylabel="angle (deg)", title="light block: mean over episodes")
+        ax.legend()
+        for label in ("estimation error", "execution error"):
+            if all(label in v for v in series):
+                ax_err.plot(np.mean([v[label][:n] for v in series], axis=0), label=label)
+        ax_err.set(xlabel="time step", ylabel="actual - estimated / desired (deg)", title="errors")
+        ax_err.legend()
+        fig.tight_layout()
+        written.append(out / "fig3_angles.png")
+        fig.savefig(written[-1], dpi=120)
+        plt.close(fig)
+    wrench_runs = {"nominal": nominal, **{name: episodes.get(f"light, {name}", [])
+                                          for name in PAPER_CALIBRATION_ERRORS}}
+    if any(wrench_runs.values()):
+        fig, axes = plt.subplots(2, 3, figsize=(12, 6), sharex=True)
+        labels = ("Fx (N)", "Fy (N)", "Fz (N)", "Tx (N mm)", "Ty (N mm)", "Tz (N mm)")
+        for name, runs in wrench_runs.items():
+            if not runs:
+                continue
+            wrench = np.array(runs[0]["trace"]["contact_wrench"])
+            wrench[:, 3:] *= 1e3
+            for k, axis in enumerate(axes.flat):
+                axis.plot(wrench[:, k], label=name)
+        for k, axis in enumerate(axes.flat):
+            axis.set(ylabel=labels[k], xlabel="time step" if k >= 3 else None)
+        axes.flat[-1].legend(fontsize=8)
+        fig.suptitle("finger contact wrench under calibration errors (light block)")
+        fig.tight_layout()
+        written.append(out / "fig4_contact_wrenches.png")
+        fig.savefig(written[-1], dpi=120)
+        plt.close(fig)
+    times = [1e3 * t for runs in episodes.values() for e in runs for t in e["trace"]["act_time"]]
+    if times:
+        fig, ax = plt.subplots(figsize=(5, 3.4))
+        ax.hist(times, bins=60)
+        ax.axvline(float(np.median(times)), color="k", linestyle="--",
+                   label=f"median {np.median(times):.3f} ms")
+        ax.set(xlabel="act() time (ms)", ylabel="steps", title="controller step time")
+        ax.legend()
+        fig.tight_layout()
+        written.append(out / "step_times.png")
+        fig.savefig(written[-1], dpi=120)
+        plt.close(fig)
+    return written
+
+
