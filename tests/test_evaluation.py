@@ -88,17 +88,17 @@ def _fake(success: bool, failure: str | None, final: float) -> dict[str, Any]:
 
 def test_summary_counts_failures_by_reason_and_the_table_shows_them() -> None:
     episodes = [_fake(True, None, 60.5), _fake(False, "edge_slipped", 20.0), _fake(False, "edge_slipped", 10.0),
-                _fake(False, "seal_broken", 5.0)]
+                _fake(False, "seal_broken", 5.0), _fake(False, None, 52.0)]
     row = summarise_episodes(episodes, "mixed")
-    assert row["scenario"] == "mixed" and row["episodes"] == 4
-    assert row["success_rate"] == 0.25
-    assert row["failures"] == {"edge_slipped": 2, "seal_broken": 1}
-    assert row["final_error_deg_median"] == pytest.approx(np.median([0.5, 40.0, 50.0, 55.0]))
+    assert row["scenario"] == "mixed" and row["episodes"] == 5
+    assert row["success_rate"] == 0.2
+    assert row["failures"] == {"edge_slipped": 2, "off_target": 1, "seal_broken": 1}
+    assert row["final_error_deg_median"] == pytest.approx(40.0)
     assert row["estimation_error_final_deg"] is None
     table = markdown_table([row, summarise_episodes(episodes[:1], "clean")])
     header, _, mixed, clean = table.strip().split("\n")
     assert "failures" in header.split("|")[4]
-    assert mixed.split("|")[4].strip() == "edge_slipped ×2, seal_broken ×1"
+    assert mixed.split("|")[4].strip() == "edge_slipped ×2, off_target ×1, seal_broken ×1"
     assert clean.split("|")[4].strip() == "–"
     with pytest.raises(ValueError, match="no episodes"):
         summarise_episodes([])

@@ -230,7 +230,7 @@ def test_td3_and_ppo_runs_train_and_load(tmp_path: Path, algo: str) -> None:
 def test_training_is_deterministic_and_resumes(tmp_path: Path) -> None:
     short = {"eval": {"freq": 0}, "checkpoint_freq": 60}
     config = train_config_from_dict(_small_config("sac", n_timesteps=120, **short))
-    a = train(config, tmp_path / "a", progress=False)
+    a = train(config, tmp_path / "a", progress=False, save_replay_buffer=True)
     b = train(config, tmp_path / "b", progress=False)
     for pa, pb in zip(a.policy.parameters(), b.policy.parameters(), strict=True):
         assert th.equal(pa, pb), "same config and seed, same weights"

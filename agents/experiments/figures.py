@@ -15,6 +15,13 @@ import numpy as np
 from agents.experiments.paper import PAPER_CALIBRATION_ERRORS
 
 
+def _legend_below(fig: Any, axis: Any) -> None:
+    """One legend for a grid of panels, below them, where it covers no curve; then the layout."""
+    handles, labels = axis.get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=min(len(labels), 6), fontsize=8, frameon=False)
+    fig.tight_layout(rect=(0.0, 0.06, 1.0, 1.0))
+
+
 def baseline_figures(out: Path, episodes: dict[str, list[dict[str, Any]]],
                      baseline_rows: list[dict[str, Any]]) -> list[Path]:
     """Fig. 5 (contact wrenches, closed against open loop, at -2 mm and +2 mm) and the point finger's map."""
@@ -41,10 +48,9 @@ def baseline_figures(out: Path, episodes: dict[str, list[dict[str, Any]]],
                 axis.plot(wrench[:, k], styles[name.split()[0]], color=color, label=name)
         for k, axis in enumerate(axes.flat):
             axis.set(ylabel=labels[k], xlabel="time step" if k >= 3 else None)
-        axes.flat[-1].legend(fontsize=8)
+        _legend_below(fig, axes.flat[0])
         fig.suptitle("contact wrench, closed loop (QP agent) against open loop (light block; "
                      "the paper's -2 mm is our table +2 mm)")
-        fig.tight_layout()
         written.append(out / "fig5_open_loop_wrenches.png")
         fig.savefig(written[-1], dpi=120)
         plt.close(fig)
@@ -104,17 +110,26 @@ def suite_figures(out: Path, episodes: dict[str, list[dict[str, Any]]]) -> list[
 
         series = [aligned(e) for e in nominal]
         n = min(len(v["actual"]) for v in series)
-        for label in ("actual", "estimated", "desired"):
+        # the three angles nearly coincide: each its own line style, marker and width so all stay visible
+        styles = {"desired": {"color": "k", "linestyle": ":", "linewidth": 2.5},
+                  "actual": {"color": "tab:blue", "linestyle": "-", "linewidth": 1.2},
+                  "estimated": {"color": "tab:orange", "linestyle": "--", "marker": "o", "markersize": 3,
+                                "markevery": 5, "linewidth": 1.0}}
+        for label in ("desired", "actual", "estimated"):
             if all(label in v for v in series):
                 steps = np.arange(n) - (1 if label == "estimated" else 0)  # estimates: before the step
-                ax.plot(steps, np.mean([v[label][:n] for v in series], axis=0), label=label)
+                ax.plot(steps, np.mean([v[label][:n] for v in series], axis=0), label=label, **styles[label])
         ax.set(xlabel="time step", ylabel="angle (deg)", title="light block: mean over episodes")
         ax.legend()
-        for label in ("estimation error", "execution error"):
+        error_labels = {"estimation error": ("actual - estimated", "-", "tab:orange"),
+                        "execution error": ("actual - desired", "--", "tab:blue")}
+        for label, (meaning, style, color) in error_labels.items():
             if all(label in v for v in series):
-                ax_err.plot(np.mean([v[label][:n] for v in series], axis=0), label=label)
-        ax_err.set(xlabel="time step", ylabel="actual - estimated / desired (deg)", title="errors")
-        ax_err.legend()
+                ax_err.plot(np.mean([v[label][:n] for v in series], axis=0), style, color=color,
+                            label=f"{label} ({meaning})")
+        ax_err.axhline(0.0, color="0.6", linewidth=0.8)
+        ax_err.set(xlabel="time step", ylabel="angle error (deg)", title="errors (mean over episodes)")
+        ax_err.legend(fontsize=8)
         fig.tight_layout()
         written.append(out / "fig3_angles.png")
         fig.savefig(written[-1], dpi=120)
@@ -133,20 +148,24 @@ def suite_figures(out: Path, episodes: dict[str, list[dict[str, Any]]]) -> list[
                 axis.plot(wrench[:, k], label=name)
         for k, axis in enumerate(axes.flat):
             axis.set(ylabel=labels[k], xlabel="time step" if k >= 3 else None)
-        axes.flat[-1].legend(fontsize=8)
-        fig.suptitle("finger contact wrench under calibration errors (light block)")
-        fig.tight_layout()
+        _legend_below(fig, axes.flat[0])
+        fig.suptitle("the cup's contact wrench on the block under calibration errors (light block, QP agent)")
         written.append(out / "fig4_contact_wrenches.png")
         fig.savefig(written[-1], dpi=120)
         plt.close(fig)
-    times = [1e3 * t for runs in episodes.values() for e in runs for t in e["trace"]["act_time"]]
-    if times:
-        fig, ax = plt.subplots(figsize=(5, 3.4))
-        ax.hist(times, bins=60)
-        ax.axvline(float(np.median(times)), color="k", linestyle="--",
-                   label=f"median {np.median(times):.3f} ms")
-        ax.set(xlabel="act() time (ms)", ylabel="steps", title="controller step time")
-        ax.legend()
+    times = np.array([1e3 * t for runs in episodes.values() for e in runs for t in e["trace"]["act_time"]])
+    if times.size:
+        # a few slow steps (the machine's load) reach tens of ms: log bins and a log axis keep the bulk readable
+        fig, ax = plt.subplots(figsize=(5.5, 3.6))
+        low, high = max(float(times.min()), 1e-3), max(float(times.max()), 2e-3)
+        ax.hist(times, bins=np.geomspace(low, high * 1.0001, 60))
+        ax.set_xscale("log")
+        for q, style in ((50, "--"), (95, ":")):
+            value = float(np.percentile(times, q))
+            ax.axvline(value, color="k", linestyle=style, label=f"{'median' if q == 50 else 'p95'} {value:.3f} ms")
+        ax.set(xlabel="act() time (ms, log scale)", ylabel="steps",
+               title=f"controller step time ({times.size} steps, max {high:.1f} ms)")
+        ax.legend(fontsize=8)
         fig.tight_layout()
         written.append(out / "step_times.png")
         fig.savefig(written[-1], dpi=120)

@@ -21,10 +21,10 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
-from tqdm import tqdm
 
 import suction_gym  # noqa: F401  (registers the environments)
 from agents.registry import make_agent
+from suction_gym.cli import progress_bar
 from suction_gym.evaluation import markdown_table, run_episodes, strip_traces, summarise_episodes
 from suction_gym.evaluation.summary import format_failures
 
@@ -206,7 +206,16 @@ def run_baselines(scenarios: list[BaselineScenario], episodes: int, seed: int, t
         row = summarise_episodes(runs, scenario.name)
         row.update(_baseline_row_extra(scenario, runs, agent))
         rows.append(row)
+        _log_row(bar, row)
     return rows, runs_by_name
+
+
+def _log_row(bar: Any | None, row: dict[str, Any]) -> None:
+    """A line per finished scenario when the progress bar is off (output to a file or a pipe)."""
+    if bar is not None and getattr(bar, "disable", False):
+        print(f"{row['scenario']}: {row['episodes']} episodes, success {row['success_rate']:.0%}, final angle "
+              f"{row['final_angle_mean_deg']:.2f} ± {row['final_angle_std_deg']:.2f} deg, failures "
+              f"{format_failures(row['failures'])}", flush=True)
 
 
 def _baseline_row_extra(scenario: BaselineScenario, runs: list[dict[str, Any]], agent: Any) -> dict[str, Any]:
@@ -346,8 +355,8 @@ def run_paper_suite(agent_name: str, out: Path, episodes: int = 10, seed: int = 
     rows, runs_by_name = [], {}
     agent = make_agent(agent_name, model) if scenarios else None
     seeds = range(seed, seed + episodes)
-    with tqdm(total=(len(scenarios) + len(comparison_rows)) * episodes, desc=f"suite paper ({agent_name})",
-              unit="episode") as bar:
+    with progress_bar((len(scenarios) + len(comparison_rows)) * episodes, f"suite paper ({agent_name})",
+                      "episode") as bar:
         for name, kwargs in scenarios:
             env = gym.make(ENV_ID, target_angle_deg=target_angle_deg, **kwargs)
             try:
@@ -355,6 +364,7 @@ def run_paper_suite(agent_name: str, out: Path, episodes: int = 10, seed: int = 
             finally:
                 env.close()
             rows.append(summarise_episodes(runs_by_name[name], name))
+            _log_row(bar, rows[-1])
         baseline_rows, baseline_runs = run_baselines(comparison_rows, episodes, seed, target_angle_deg, bar)
     results: dict[str, Any] = {"suite": "paper", "agent": agent_name, "rows": rows,
                                "episodes": {name: strip_traces(runs) for name, runs in runs_by_name.items()}}

@@ -12,13 +12,17 @@ signatures too. :func:`train` writes a run folder::
     RUN/state.json                     the latest saved model and its step count (for --resume)
     RUN/logs/                          progress CSV and TensorBoard event files (if tensorboard is installed)
     RUN/monitor/                       Monitor CSVs: return, length, success of each training episode
-    RUN/checkpoints/ckpt_<N>.zip       every checkpoint_freq steps (+ _vecnormalize.pkl; the
-                                       latest checkpoint's _replay_buffer.pkl)
+    RUN/checkpoints/ckpt_<N>.zip       every checkpoint_freq steps (+ _vecnormalize.pkl; with
+                                       save_replay_buffer, the latest checkpoint's _replay_buffer.pkl)
     RUN/best/best_model.zip            best mean return of the EvalCallback (+ _vecnormalize.pkl)
     RUN/eval/evaluations.npz           the EvalCallback's history (returns, lengths, successes)
-    RUN/final_model.zip                the model at the end (+ _vecnormalize.pkl, _replay_buffer.pkl)
+    RUN/final_model.zip                the model at the end (+ _vecnormalize.pkl; with
+                                       save_replay_buffer, _replay_buffer.pkl)
 
-A model ``X.zip`` keeps its VecNormalize statistics in ``X_vecnormalize.pkl``.
+A model ``X.zip`` keeps its VecNormalize statistics in ``X_vecnormalize.pkl``. An
+off-policy run's replay buffer (SAC, TD3) is as large as ``buffer_size`` transitions
+(tens of MB at the shipped sizes), so it is saved only when asked; resuming a run
+without it continues with an empty buffer.
 """
 
 from __future__ import annotations
@@ -28,6 +32,7 @@ import importlib.util
 import inspect
 import json
 import re
+import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -356,7 +361,9 @@ class TqdmCallback(BaseCallback):
         self._shown = initial
 
     def _on_training_start(self) -> None:
-        self.bar = tqdm(total=self.total, initial=self.initial, desc=self.desc, unit="step", dynamic_ncols=True)
+        # no bar when stderr is a file or a pipe: a log gets no wall of carriage returns
+        self.bar = tqdm(total=self.total, initial=self.initial, desc=self.desc, unit="step", dynamic_ncols=True,
+                        disable=None)
 
     def _on_step(self) -> bool:
         assert self.bar is not None
@@ -376,11 +383,14 @@ class TqdmCallback(BaseCallback):
 
 
 class CheckpointCallback(BaseCallback):
-    """Every ``freq`` env steps save ``ckpt_<N>.zip`` (+ VecNormalize), the latest replay buffer and ``state.json``."""
+    """Every ``freq`` env steps save ``ckpt_<N>.zip`` (+ VecNormalize), ``state.json`` and, if asked, the replay buffer.
 
-    def __init__(self, run_dir: Path, freq: int) -> None:
+    Only the latest checkpoint keeps a replay buffer.
+    """
+
+    def __init__(self, run_dir: Path, freq: int, replay_buffer: bool = False) -> None:
         super().__init__()
-        self.run_dir, self.freq = run_dir, freq
+        self.run_dir, self.freq, self.replay_buffer = run_dir, freq, replay_buffer
         self._last = 0
 
     def _on_training_start(self) -> None:
@@ -393,7 +403,7 @@ class CheckpointCallback(BaseCallback):
             path = folder / f"ckpt_{self.num_timesteps}.zip"
             for old in folder.glob("ckpt_*_replay_buffer.pkl"):
                 old.unlink()
-            save_run_model(self.model, path, replay_buffer=True)
+            save_run_model(self.model, path, replay_buffer=self.replay_buffer)
             write_state(self.run_dir, path, self.num_timesteps)
         return True
 
@@ -467,8 +477,11 @@ def build_model(config: TrainConfig, env: VecEnv) -> BaseAlgorithm:
     """A fresh SB3 model for ``config`` on ``env``."""
     algo_cls = ALGOS[config.algo]
     kwargs = _algo_kwargs(config, int(np.prod(env.action_space.shape)))
-    return algo_cls(policy_class(config.algo, config.policy), env, seed=config.seed, device=config.device,
-                    verbose=0, **kwargs)
+    model = algo_cls(policy_class(config.algo, config.policy), env, seed=config.seed, device=config.device,
+                     verbose=0, **kwargs)
+    # SB3's own default logger makes a /tmp/SB3-<date> folder for every model; train() sets a run's logger
+    model.set_logger(Logger(None, []))
+    return model
 
 
 def train(
@@ -477,6 +490,7 @@ def train(
     resume: bool = False,
     progress: bool = True,
     callbacks: Sequence[BaseCallback] = (),
+    save_replay_buffer: bool = False,
 ) -> BaseAlgorithm:
     """Train ``config`` into ``run_dir`` (see the module docstring); returns the final model.
 
@@ -488,6 +502,8 @@ def train(
             The config must equal the saved one except for ``n_timesteps``.
         progress: show a progress bar.
         callbacks: extra SB3 callbacks (e.g. a study's evaluation).
+        save_replay_buffer: save an off-policy run's replay buffer with the latest
+            checkpoint and the final model, so that ``resume`` continues with it.
     """
     th.set_num_threads(config.torch_threads)
     run_dir = Path(run_dir)
@@ -515,8 +531,12 @@ def train(
         env = _normalized(venv, config, training=True, stats=stats if stats.is_file() else None)
         model = algo_cls.load(str(start_model), env=env, device=config.device)
         buffer = replay_buffer_path(start_model)
-        if isinstance(model, OffPolicyAlgorithm) and buffer.is_file():
-            model.load_replay_buffer(str(buffer))
+        if isinstance(model, OffPolicyAlgorithm):
+            if buffer.is_file():
+                model.load_replay_buffer(str(buffer))
+            else:
+                warnings.warn(f"--resume: {start_model.name} was saved without its replay buffer; continuing with "
+                              "an empty one (save it with --save-replay-buffer)", stacklevel=2)
     else:
         env = _normalized(venv, config, training=True)
         model = build_model(config, env)
@@ -537,7 +557,7 @@ def train(
             _restore_evaluations(evaluation, run_dir / "eval" / "evaluations.npz")
         callback_list.append(evaluation)
     if config.checkpoint_freq > 0:
-        callback_list.append(CheckpointCallback(run_dir, config.checkpoint_freq))
+        callback_list.append(CheckpointCallback(run_dir, config.checkpoint_freq, save_replay_buffer))
     if config.residual is not None and config.residual.burn_in_steps > 0:
         callback_list.append(CriticBurnIn(config.residual.burn_in_steps, explore=config.residual.burn_in_explore))
     callback_list.extend(callbacks)
@@ -549,7 +569,7 @@ def train(
         model.learn(total_timesteps=remaining, callback=CallbackList(callback_list), log_interval=config.log_interval,
                     reset_num_timesteps=False)
     final = run_dir / "final_model.zip"
-    save_run_model(model, final, replay_buffer=True)
+    save_run_model(model, final, replay_buffer=save_replay_buffer)
     write_state(run_dir, final, model.num_timesteps)
     model.get_env().close()
     if evaluation is not None:

@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 import yaml
+from tqdm import tqdm
 
 from suction_gym.calibration.dataset import CalibrationDataError
 from suction_gym.config import ConfigError
@@ -23,7 +24,7 @@ from suction_gym.config import ConfigError
 USAGE_EXIT = 2
 
 
-class UsageError(Exception):
+class UsageError(ValueError):
     """Bad input to a command line: its message is all the user needs to see."""
 
 
@@ -65,3 +66,8 @@ def parse_sets(pairs: Sequence[str], option: str = "--set") -> dict[str, Any]:
             raise UsageError(f"{option} {key.strip()}: the value {raw!r} is not YAML ({' '.join(str(error).split())})"
                              ) from error
     return values
+
+
+def progress_bar(total: int, desc: str, unit: str) -> tqdm:
+    """A tqdm bar on a terminal; none when stderr is a file or a pipe (a log gets lines, not carriage returns)."""
+    return tqdm(total=total, desc=desc, unit=unit, disable=None, dynamic_ncols=True)

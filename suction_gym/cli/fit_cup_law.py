@@ -63,7 +63,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     path = args.data or default_real_data_path()
     if path is None:
         raise UsageError(f"{real_data_missing_message()}; or pass --data FILE")
-    X, W = load_real_calibration(path)
+    try:
+        X, W = load_real_calibration(path)
+    except ValueError as error:  # the file is missing, not JSON, or not a calibration data set
+        raise UsageError(str(error)) from error
     record = {
         "command": " ".join(["python scripts/fit_cup_law.py", *(sys.argv[1:] if argv is None else argv)]),
         "data_file": Path(path).name,

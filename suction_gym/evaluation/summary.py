@@ -7,12 +7,18 @@ from typing import Any
 
 import numpy as np
 
+#: The failure reason of an episode that ended without a failure and without success: the
+#: reference finished, but the final angle was not within the tolerance of the target.
+OFF_TARGET = "off_target"
+
 
 def summarise_episodes(episodes: Sequence[dict[str, Any]], name: str | None = None) -> dict[str, Any]:
     """One scenario's row: success rate, final angle and its error, return, failures by reason, extremes.
 
     ``episodes`` are :func:`~suction_gym.evaluation.run_episode` summaries; ``name``
-    (the scenario) leads the row when given. The estimation errors are None when the
+    (the scenario) leads the row when given. ``failures`` counts the episodes of each
+    failure reason (``info["failure"]``, or :data:`OFF_TARGET` for an unsuccessful
+    episode without one). The estimation errors are None when the
     agent made no estimates.
     """
     if not episodes:
@@ -21,8 +27,9 @@ def summarise_episodes(episodes: Sequence[dict[str, Any]], name: str | None = No
     errors = np.array([e["final_error_deg"] for e in episodes])
     failures: dict[str, int] = {}
     for e in episodes:
-        if e["failure"]:
-            failures[e["failure"]] = failures.get(e["failure"], 0) + 1
+        reason = e["failure"] or (None if e["success"] else OFF_TARGET)
+        if reason:
+            failures[reason] = failures.get(reason, 0) + 1
     row: dict[str, Any] = {} if name is None else {"scenario": name}
     row |= {
         "episodes": len(episodes),

@@ -25,15 +25,33 @@ from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
-from tqdm import tqdm
 
 import suction_gym  # noqa: F401  (registers the environments)
 from agents.registry import AGENTS, make_agent
-from suction_gym.cli import UsageError, parse_sets, run
+from suction_gym.cli import UsageError, parse_sets, progress_bar, run
 from suction_gym.evaluation import markdown_table, run_episodes, strip_traces, summarise_episodes
 
 DEFAULT_AGENT = "qp"
 DEFAULT_RIG = "twin"
+EFFECTORS = ("suction_cup", "point_finger")
+
+
+def needed_effector(agent: Any) -> str | None:
+    """The effector an agent is set up for (a QP agent's config says), None when it takes any."""
+    needed = getattr(agent, "required_effector", None)
+    if needed is None:
+        needed = getattr(getattr(agent, "config", None), "effector", None)
+    return needed if isinstance(needed, str) else None
+
+
+def build_agent(name: str, model: str | None) -> Any:
+    """The registry's agent ``name``; a bad name or model is the user's error."""
+    try:
+        return make_agent(name, model)
+    except ValueError as error:
+        if isinstance(error, UsageError):
+            raise
+        raise UsageError(f"--agent {name}: {error}") from error
 
 
 def make_real_env(rig_name: str, twin: bool, agent: Any) -> tuple[gym.Env, Any]:
@@ -68,6 +86,9 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--task", default="light")
     p.add_argument("--finger-offset", type=float, default=None, help="m, towards the pivot edge")
     p.add_argument("--tilt-direction", default="cw", choices=["cw", "ccw"])
+    p.add_argument("--effector", default=None, choices=EFFECTORS,
+                   help="what the wrist carries (default: the one the agent is set up for, e.g. point_finger for "
+                        "qp_point_finger; else suction_cup)")
     p.add_argument("--target-angle", type=float, default=60.0, help="deg")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="a perturbation, e.g. table_z_offset=0.002 (repeatable)")
@@ -100,6 +121,9 @@ def _check(args: argparse.Namespace) -> re.Pattern[str] | None:
         raise UsageError("--only and --no-baselines apply to --suite only")
     if args.suite is not None and args.env == "real":
         raise UsageError("--suite runs in simulation only; leave out --env real")
+    if args.suite is not None and args.effector not in (None, "suction_cup"):
+        raise UsageError("--suite paper runs the suction cup (its point-finger rows bring their own agent); "
+                         "leave out --effector")
     if args.only is None:
         return None
     try:
@@ -116,20 +140,27 @@ def main(argv: Sequence[str] | None = None) -> int:
         return _suite(args, only)
 
     perturbation = parse_sets(args.set)
-    agent = make_agent(args.agent, args.model)
+    agent = build_agent(args.agent, args.model)
+    needed = needed_effector(agent)
+    effector = args.effector or needed or "suction_cup"
+    if needed is not None and effector != needed:
+        raise UsageError(f"--agent {args.agent} is set up for --effector {needed}, not {effector}")
     twin = None
     if args.env == "real":
+        if effector != "suction_cup":
+            raise UsageError(f"--env real carries the suction cup; --agent {args.agent} needs --effector {effector}")
         rig = args.config or DEFAULT_RIG
         env, twin = make_real_env(rig, args.twin, agent)
         name = f"{args.agent}:real:{Path(rig).stem}"
     else:
         env = gym.make("suction_gym/BlockTilt-v0", task=args.task, finger_offset=args.finger_offset,
                        tilt_direction=args.tilt_direction, target_angle_deg=args.target_angle,
-                       perturbation=perturbation)
-        name = f"{args.agent}:{args.task}" + "".join(f" {k}={v}" for k, v in perturbation.items())
+                       perturbation=perturbation, effector=effector)
+        name = f"{args.agent}:{args.task}" + (f" {effector}" if effector != "suction_cup" else "") \
+            + "".join(f" {k}={v}" for k, v in perturbation.items())
     try:
         seeds = range(args.seed, args.seed + args.episodes)
-        with tqdm(total=args.episodes, desc=name, unit="episode") as bar:
+        with progress_bar(args.episodes, name, "episode") as bar:
             episodes = run_episodes(env, agent, seeds, bar=bar)
     finally:
         env.close()
@@ -155,6 +186,11 @@ def _suite(args: argparse.Namespace, only: re.Pattern[str] | None) -> int:
     scenarios, rows = select_scenarios(only, not args.no_baselines, args.target_angle)
     if not scenarios and not rows:
         raise UsageError(f"--only {args.only!r} matches no scenario of the paper suite")
+    if scenarios:
+        needed = needed_effector(build_agent(args.agent, args.model))
+        if needed not in (None, "suction_cup"):
+            raise UsageError(f"--suite paper runs the suction cup; --agent {args.agent} needs the {needed} "
+                             "(the suite's point-finger rows run it: --only 'point finger')")
     report = run_paper_suite(args.agent, Path(args.out), args.episodes, args.seed, args.target_angle, only,
                              not args.no_baselines, args.model, Path(args.json) if args.json else None)
     print(report.comparison)
