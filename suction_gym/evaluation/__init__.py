@@ -8,11 +8,10 @@ evaluation needs comes from the env's ``info``). The paper's scenario lists, sui
 and figures build agents and live in :mod:`agents.experiments`.
 """
 
-from suction_gym.evaluation.runner import Agent, StepCallback, run_episode, run_episodes, strip_traces
+from suction_gym.evaluation.runner import StepCallback, run_episode, run_episodes, strip_traces
 from suction_gym.evaluation.summary import markdown_table, summarise_episodes
 
 __all__ = [
-    "Agent",
     "StepCallback",
     "markdown_table",
     "run_episode",

@@ -1,8 +1,9 @@
 """The episode runner: any agent on any env, one summary and one trace per episode.
 
-An agent is any object with ``reset(env)`` and ``act(obs) -> action``; if it has an
-``info`` mapping (the QP agent's estimates), its ``estimated_angle`` is traced and
-scored against the true angle. A per-step callback, as in Stable-Baselines3's
+An agent is any object with ``reset(env)`` and ``act(obs) -> action`` (the contract
+of ``agents.base.Agent``, which this package does not import); if it has an ``info``
+dict (the QP agent's estimates), its ``estimated_angle`` is traced and scored against
+the true angle. A per-step callback, as in Stable-Baselines3's
 ``evaluate_policy(..., callback=...)``, sees every step and may add its own series to
 the trace; if it also has an ``episode_summary(trace)`` method, the mapping that
 returns goes into the episode's summary.
@@ -16,21 +17,10 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable, Iterable
-from typing import Any, Protocol
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
-
-
-class Agent(Protocol):
-    """What the runner needs of an agent."""
-
-    def reset(self, env: gym.Env) -> None:
-        """Start an episode on ``env`` (the agent may read ``env.unwrapped.task``, the nominal task)."""
-
-    def act(self, obs: np.ndarray) -> np.ndarray:
-        """The action for an observation."""
-
 
 #: Called after every env step with a mapping of ``env``, ``agent``, ``step`` (0-based),
 #: ``obs`` (after the step), ``action``, ``reward``, ``terminated``, ``truncated``,
