@@ -88,8 +88,9 @@ def bench_size(n: int, repeats: int, seed: int) -> dict[str, tuple[float, float]
     old = LocallyLinearCupModel.from_dataset(dataset, search="numpy")
     new = LocallyLinearCupModel.from_dataset(dataset)
     path = "compiled (numba)" if new.compiled else "numpy (numba not installed)"
-    print(f"data: {dataset.metadata['source']}, {len(dataset)} samples ({old._fwd.n_unique} distinct "
-          f"displacements, {old._inv.n_unique} distinct wrenches); new path: {path}; {repeats} calls per query")
+    distinct_x, distinct_w = old.distinct_samples
+    print(f"data: {dataset.metadata['source']}, {len(dataset)} samples ({distinct_x} distinct "
+          f"displacements, {distinct_w} distinct wrenches); new path: {path}; {repeats} calls per query")
 
     # the answers first: the largest difference over the timed queries, in units of each axis' scale
     worst_k = worst_x = 0.0

@@ -382,6 +382,13 @@ class LocallyLinearCupModel:
         self._cache_key: bytes | None = None
         self._cache: list[Any] = []
 
+    @property
+    def distinct_samples(self) -> tuple[int, int]:
+        """Distinct (displacements, wrenches) the ``llr`` neighbour searches run over."""
+        if self.method != "llr":
+            raise AttributeError(f"distinct_samples is defined for method 'llr', not {self.method!r}")
+        return self._fwd.n_unique, self._inv.n_unique
+
     @classmethod
     def from_dataset(cls, dataset: CalibrationDataset, **options: Any) -> LocallyLinearCupModel:
         """Build the model from a :class:`CalibrationDataset`; ``options`` as for the constructor."""

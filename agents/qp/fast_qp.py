@@ -6,9 +6,9 @@ of a standard-form QP,
     minimise ½ xᵀ P x + qᵀ x   subject to   A_eq x + b_eq = 0,   A_in x + b_in >= 0,
 
 where x stacks the problem's variables and the auxiliary ones its canonicalisation
-adds (``/work/shared/DESIGN.md``: through ``prob.solve()`` that costs 1.7–3.7 ms per
-solve, nearly all of it Python). :class:`CompiledQP` takes that map once
-(``prob.get_problem_data``), keeps only the tensor rows that parameters or constants
+adds (solving through ``prob.solve()`` costs milliseconds per solve, nearly all of it
+Python; ``scripts/bench_agent.py`` measures both paths). :class:`CompiledQP` takes that
+map once (``prob.get_problem_data``), keeps only the tensor rows that parameters or constants
 touch, and per solve does one sparse matrix-vector product into preallocated dense
 arrays and one call of the dense active-set solver DAQP. The same problem can still
 be solved through ``prob.solve`` (Clarabel, CVXOPT, OSQP) for cross-checks and as a

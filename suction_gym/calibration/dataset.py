@@ -1,7 +1,7 @@
 """Calibration data sets of cup displacements and contact wrenches, and their file format.
 
 A :class:`CalibrationDataset` holds N pairs ``(X, W)`` in SI, as the rest of the project
-uses them (``/work/shared/DESIGN.md``):
+uses them (SI units, frames as in ``docs/architecture.md``):
 
 * ``X`` (N, 6): pose of the cup's rigid end in the contact frame, translation in m then
   rotation vector in rad;
