@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from suction_gym.config import find_preset, from_dict, is_yaml_path, load_yaml, preset_names
+from suction_gym.config import ConfigError, find_preset, from_dict, is_yaml_path, load_yaml, preset_names
 from suction_gym.mechanics.cup_kinematics import CUP_NEUTRAL_LENGTH
 from suction_gym.mechanics.seal import SealLimits, ring_seal_limits
 
@@ -123,6 +123,38 @@ class ControlConfig:
 
 
 @dataclass(frozen=True)
+class StartConfig:
+    """How an episode starts (``docs/simulation.md``, "The start").
+
+    ``"approach"`` is the real rig's start: the wrist waits above the block at the pose
+    the robot believes (the nominal task's start, raised by ``clearance``), the F/T
+    sensor is tared there, the wrist moves down at ``approach_speed`` until the sensor
+    reads a push of ``preload``, the vacuum seals the cup as its lip touches the
+    surface, and the scene settles with the wrist still. Table and pad errors then act
+    through what the robot believes against where the contact really is. The
+    ``preload`` default is the push of the real rig's start (its closed-loop runs
+    began 1 mm below the believed contact: about 5 N on the real cup's data).
+
+    ``"instant"`` is the former, non-physical start: the cup placed sealed on the block
+    with its compression written from the table error, the wrist at the believed start.
+    """
+
+    procedure: str = "approach"  # "approach" (the rig's) or "instant" (non-physical)
+    preload: float = 5.0  # N: the push the tared F/T reads when the approach stops
+    approach_speed: float = 0.01  # m/s, the rig's slow approach (RAPID speed 10 mm/s)
+    clearance: float = 0.005  # m: the slow approach starts this far above the believed surface
+    max_travel: float = 0.02  # m beyond the touch: the approach gives up (an error) past this
+
+    def __post_init__(self) -> None:
+        if self.procedure not in ("approach", "instant"):
+            raise ConfigError(f"start.procedure must be 'approach' or 'instant', got {self.procedure!r}")
+        for name in ("preload", "approach_speed", "clearance", "max_travel"):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and value > 0.0):
+                raise ConfigError(f"start.{name} must be positive, got {value!r}")
+
+
+@dataclass(frozen=True)
 class ReferenceConfig:
     """The reference trajectory: ``step_deg`` per control step up to the target."""
 
@@ -170,6 +202,7 @@ class TaskConfig:
     finger: FingerConfig = field(default_factory=FingerConfig)
     sensor: SensorConfig = field(default_factory=SensorConfig)
     control: ControlConfig = field(default_factory=ControlConfig)
+    start: StartConfig = field(default_factory=StartConfig)
     reference: ReferenceConfig = field(default_factory=ReferenceConfig)
     reward: RewardConfig = field(default_factory=RewardConfig)
     failure: FailureConfig = field(default_factory=FailureConfig)

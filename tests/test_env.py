@@ -101,15 +101,15 @@ def test_wrong_action_shape_is_refused() -> None:
 
 
 def test_out_of_range_actions_are_clipped() -> None:
-    results = []
+    results, starts = [], []
     for scale in (1.0, 7.0):
         env = gym.make(ENV_ID, perturbation=QUIET)
-        env.reset(seed=0)
+        starts.append(env.reset(seed=0)[0])
         action = np.array([0.0, 0.0, 1.0, 0.0, -1.0, 0.0]) * scale
         results.append(env.step(action)[0])
         env.close()
     assert np.array_equal(results[0], results[1])
-    assert results[0][2] - 0.0768 - 0.025 - 0.0089 == pytest.approx(0.005, abs=1e-9)
+    assert results[0][2] - starts[0][2] == pytest.approx(0.005, abs=1e-9)
 
 
 def test_unknown_arguments_and_keys_are_named() -> None:
@@ -140,13 +140,17 @@ def test_unknown_preset_keys_are_named(tmp_path) -> None:
 def test_observation_layout_and_true_values_stay_hidden() -> None:
     env = gym.make(ENV_ID, perturbation={"table_z_offset": 0.002, **QUIET})
     obs, info = env.reset(seed=0)
-    task = env.unwrapped.task
-    # the wrist starts at its nominal pose whatever the true table height
-    assert np.allclose(obs[OBS_SLICES["wrist_pos"]], task.initial_wrist_position)
+    u = env.unwrapped
+    task = u.task
+    # only what a rig measures: the wrist above the believed contact point, tool down; the
+    # approach found the true table 2 mm higher (the wrist stopped higher, less the cup's
+    # compression under the preload), which the observation shows only through the wrist's z
+    assert np.allclose(obs[OBS_SLICES["wrist_pos"]][:2], task.initial_wrist_position[:2])
     assert np.allclose(obs[OBS_SLICES["wrist_quat"]], [0.0, 1.0, 0.0, 0.0])
+    assert 0.0 < obs[OBS_SLICES["wrist_pos"]][2] - task.initial_wrist_position[2] < 0.002
     assert obs[OBS_SLICES["reference"]][0] == pytest.approx(np.deg2rad(1.0))
-    # but the cup is compressed by the table's 2 mm: the cup pushes the robot back (Fz < 0)
-    assert obs[OBS_SLICES["force"]][2] < -3.0
+    # the cup pushes the robot back with the preload (Fz < 0)
+    assert obs[OBS_SLICES["force"]][2] == pytest.approx(-u.config.start.preload, abs=1.0)
     assert abs(info["object_angle"]) < np.deg2rad(1.0)
 
 
@@ -253,9 +257,11 @@ def test_info_carries_the_documented_keys() -> None:
         assert key in info
     assert info["edge_normal_forces"].shape == (2,) and info["seal_wrench"].shape == (6,)
     assert reward == pytest.approx(sum(info["reward_terms"].values()))
-    # flat block, unloaded cup: the pivot edge carries part of the block's weight
+    # flat block, the cup pressed with the start's preload: the pivot edge carries part of the
+    # block's weight and the push; the push presses the ring, so the margin exceeds the unloaded 1
     assert info["edge_normal_forces"].min() > 0.1
-    assert 0.9 < info["seal_margin"] <= 1.05
+    preload = env.unwrapped.config.start.preload
+    assert 1.0 < info["seal_margin"] <= 1.05 + preload / env.unwrapped.config.seal.vacuum_force
 
 
 def _scripted_angles(steps: int, **kwargs) -> list[float]:
@@ -284,7 +290,8 @@ def test_ccw_observation_is_expressed_in_the_task_frame() -> None:
     env = gym.make(ENV_ID, tilt_direction="ccw", perturbation=QUIET)
     obs, _ = env.reset(seed=0)
     u = env.unwrapped
-    assert np.allclose(obs[OBS_SLICES["wrist_pos"]], u.task.initial_wrist_position)
+    assert np.allclose(obs[OBS_SLICES["wrist_pos"]][:2], u.task.initial_wrist_position[:2])
+    assert abs(obs[OBS_SLICES["wrist_pos"]][2] - u.task.initial_wrist_position[2]) < 0.0015  # the preload
     assert np.allclose(obs[OBS_SLICES["wrist_quat"]], [0.0, 1.0, 0.0, 0.0])
     # in the world the cup sits on the -x side of the block, the pivot edge is at -x
     assert u.data.mocap_pos[0][0] == pytest.approx(-u.task.finger_offset)
@@ -295,10 +302,12 @@ def test_ccw_observation_is_expressed_in_the_task_frame() -> None:
 
 def test_foam_pad_raises_the_contact_and_the_block_still_tilts() -> None:
     angles = _scripted_angles(20, perturbation={"pad_thickness": 0.008, **QUIET})
-    env = gym.make(ENV_ID, perturbation={"pad_thickness": 0.008})
-    obs, _ = env.reset(seed=0)
-    task = env.unwrapped.task
-    assert obs[OBS_SLICES["wrist_pos"]][2] == pytest.approx(task.initial_wrist_position[2] + 0.008)
+    z = {}
+    for pad in (0.0, 0.008):
+        obs, _ = gym.make(ENV_ID, perturbation={"pad_thickness": pad, **QUIET}).reset(seed=0)
+        z[pad] = obs[OBS_SLICES["wrist_pos"]][2]
+    # the approach finds the pad's top 8 mm higher; its foam yields a little under the preload
+    assert 0.005 < z[0.008] - z[0.0] < 0.008
     assert angles[-1] > np.deg2rad(12.0)
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Mapping
 from typing import Any
@@ -12,14 +13,14 @@ from gymnasium import spaces
 from gymnasium.envs.mujoco.mujoco_env import MujocoEnv
 from numpy.typing import NDArray
 
-from suction_gym.config import ConfigError
+from suction_gym.config import ConfigError, from_dict
 from suction_gym.perturbations import make_perturbation, sample_perturbation, validate_ranges
 from suction_gym.rendering import check_render_mode
 from suction_gym.sim.cup_law import CupLaw
 from suction_gym.sim.effectors import make_effector
 from suction_gym.sim.scene import Scene
 from suction_gym.spaces import OBS_SLICES, OBSERVATION_SIZE, observation_space
-from suction_gym.tasks import Task, TaskConfig, load_task_config, make_task
+from suction_gym.tasks import StartConfig, Task, TaskConfig, load_task_config, make_task
 
 DEFAULT_CAMERA_CONFIG = {"distance": 0.45, "elevation": -12.0, "azimuth": 90.0, "lookat": np.array([0.0, 0.0, 0.05])}
 
@@ -94,10 +95,16 @@ class BlockTiltEnv(MujocoEnv):
     mm); on the pivot edge lifting; and 20 on a failure.
 
     ## Starting State
-    The block rests flat on the (possibly offset) table, the cup sealed at
-    ``finger_offset`` on its top (on the pad, if any), the wrist at its nominal start
-    (raised by the pad's thickness), the system settled for 0.2 s with the wrist still.
-    A table offset therefore starts with the cup compressed (or stretched) by it.
+    As on the real rig (the preset's ``start``, :class:`~suction_gym.tasks.StartConfig`):
+    the block rests flat on the true (possibly offset) table, the wrist waits above
+    ``finger_offset`` at the pose the robot believes (the nominal start, 5 mm higher),
+    the F/T sensor is tared, the wrist moves down at 10 mm/s until the sensor reads a
+    5 N push, the vacuum seals the cup as its lip touches the block (or the pad, if
+    any), and the system settles for 0.2 s with the wrist still. The first observation
+    is what the rig sees after sealing: table and pad errors show up as a wrist lower or
+    higher than believed, with the preload. ``start={"procedure": "instant"}`` restores
+    the former, non-physical start (the cup placed sealed, its compression written from
+    the table error, the wrist at the believed start raised by the pad).
 
     ## Episode End
     Termination on a failure, ``info["failure"]`` one of ``"seal_broken"``,
@@ -148,6 +155,7 @@ class BlockTiltEnv(MujocoEnv):
     | `max_episode_steps`| reference | steps before truncation                                 |
     | `effector`         | "suction_cup" | "suction_cup" or "point_finger" (rigid, push only)  |
     | `finger_friction`  | preset's (0.5) | the point finger's friction on the block (point finger only) |
+    | `start`            | preset's  | overrides of the start procedure (`StartConfig`), e.g. `{"preload": 3.0}` |
     | `render_mode`      | None      | "rgb_array", "depth_array" (offscreen; without a display |
     |                    |           | EGL, else OSMesa: `suction_gym.rendering`) or "human"    |
     |                    |           | (a window: needs a display)                              |
@@ -187,8 +195,14 @@ class BlockTiltEnv(MujocoEnv):
         cup_law: CupLaw | None = None,
         effector: str = "suction_cup",
         finger_friction: float | None = None,
+        start: Mapping[str, Any] | None = None,
     ) -> None:
         self.config = load_task_config(task)
+        if start:
+            if not isinstance(start, Mapping):
+                raise ConfigError(f"start must be a mapping of StartConfig keys, got {type(start).__name__}")
+            merged = {**dataclasses.asdict(self.config.start), **start}
+            self.config = dataclasses.replace(self.config, start=from_dict(StartConfig, merged, where="start"))
         self.task: Task = make_task(self.config, finger_offset, tilt_direction, target_angle_deg, effector,
                                     finger_friction)
         self._base_perturbation = make_perturbation(perturbation)
@@ -244,7 +258,10 @@ class BlockTiltEnv(MujocoEnv):
         self.perturbation = p
         scene = self.scene
         scene.apply(p)
-        scene.place()
+        if self.config.start.procedure == "approach":
+            scene.approach(self.config.start)
+        else:  # the non-physical instant start
+            scene.place()
         self._step_count = 0
         self._failure = None
         scene.settle(self.config.control.settle_time)

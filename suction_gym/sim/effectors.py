@@ -127,6 +127,10 @@ class Effector(ABC):
         """Switch the effector's hold on the object (the cup's vacuum) on or off."""
         return None
 
+    def on_approach(self) -> None:
+        """Called at every physics step of the start's approach (the cup seals on touching)."""
+        return None
+
     # ------------------------------------------------------------------ stepping
     def begin_setpoint(self) -> Any:
         """Called before the wrist jumps to a new set-point; the token goes to :meth:`end_setpoint`."""
@@ -264,6 +268,11 @@ class SuctionCup(Effector):
     def engage(self, on: bool) -> None:
         self._eq_active[self.seal_eq] = on
         self.seal_broke = False
+
+    def on_approach(self) -> None:
+        """The vacuum seals the cup once its lip reaches the seal surface (the pad's top)."""
+        if not self._eq_active[self.seal_eq] and self.scene.contact_gap() <= 0.0:
+            self._eq_active[self.seal_eq] = True
 
     def check_seal(self) -> bool:
         """Break the seal for good once the lip wrench leaves the true limits ``A W <= b``."""

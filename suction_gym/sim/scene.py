@@ -25,7 +25,7 @@ from suction_gym.perturbations import PERTURBATION_SPECS, Perturbation
 from suction_gym.sim.effectors import Effector
 from suction_gym.sim.model_builder import SceneIds, build_spec
 from suction_gym.sim.sensor import ForceTorqueSensor
-from suction_gym.tasks import Task, TaskConfig
+from suction_gym.tasks import StartConfig, Task, TaskConfig
 
 Array = NDArray[np.float64]
 
@@ -194,6 +194,61 @@ class Scene:
         self.effector.engage(engage)
         self.effector.seal_broke = False
         self.mark_edge_start()
+
+    def approach(self, start: StartConfig) -> float:
+        """The rig's start (``StartConfig``, ``"approach"``): down at slow speed until the preload; returns the push, N.
+
+        The block lies flat on the true table, the effector at rest with the seal off, the
+        wrist at the believed start (the nominal task's) raised by ``start.clearance``.
+        The F/T sensor is tared there. The wrist then moves straight down at
+        ``start.approach_speed``, one physics step at a time; the cup seals as its lip
+        reaches the seal surface (the point finger simply touches); the wrist stops at the
+        first step where the tared reading's push reaches ``start.preload``. The approach
+        through free air is not simulated step by step: nothing touches there and the
+        effector moves rigidly with the wrist, so the wrist jumps to 0.5 mm above the
+        true surface (or starts there, if the true surface is above the believed start:
+        a higher table or a pad, which a real robot's faster move would have hit).
+
+        Raises:
+            RuntimeError: no preload within ``start.max_travel`` past the touch.
+        """
+        self.place(wrist=False, engage=False)
+        d = self.data
+        mocap_pos, mocap_quat = self._mocap_pos, self._mocap_quat
+        mocap_pos[:] = self.world_from_task @ self.task.initial_wrist_position + np.array([0.0, 0.0, start.clearance])
+        mocap_quat[:] = self.task_to_world_quat(self.task.initial_wrist_quat)
+        mujoco.mj_forward(self.model, d)
+        gap = self.contact_gap()
+        if gap > 0.0005:  # the free flight down to 0.5 mm above the surface
+            mocap_pos[2] -= gap - 0.0005
+        elif gap < 0.0005:  # the true surface is above the believed start
+            mocap_pos[2] += 0.0005 - gap
+        mujoco.mj_forward(self.model, d)
+        tare = self.ft_wrench()
+        step = start.approach_speed * self.model.opt.timestep
+        effector, model = self.effector, self.model
+        limit = 0.0005 + start.max_travel
+        travel, push = 0.0, 0.0
+        while True:
+            mocap_pos[2] -= step
+            travel += step
+            mujoco.mj_step(model, d)
+            effector.on_approach()
+            effector.check_seal()
+            push = float(tare[2] - self.ft_wrench()[2])  # pushing reads Fz < 0 in the tool frame
+            if push >= start.preload:
+                return push
+            if travel > limit:
+                raise RuntimeError(
+                    f"start: the {effector.name} did not read the {start.preload} N preload within "
+                    f"{1e3 * start.max_travel:.1f} mm past the surface (push {push:.2f} N)"
+                )
+
+    def contact_gap(self) -> float:
+        """Distance from the effector's contact point to the seal surface (the pad's top), along its normal, m."""
+        d, ids = self.data, self.ids
+        normal = d.xmat[ids.pad_body].reshape(3, 3)[:, 2]
+        return float((d.xpos[ids.effector_body] - d.xpos[ids.pad_body]) @ normal)
 
     def settle(self, seconds: float) -> None:
         """Run the physics for ``seconds`` with the wrist still, then record the pivot edge's start."""
