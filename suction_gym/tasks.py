@@ -177,13 +177,23 @@ class RewardConfig:
 
 @dataclass(frozen=True)
 class FailureConfig:
-    """Limits beyond which an episode fails."""
+    """Limits beyond which an episode fails (terminates), and what a success must stay within.
+
+    Termination: the pivot edge slid ``edge_slip`` or left the table by ``lift_height``
+    (m), the block tilted ``fall_angle_margin_deg`` past the target or ``off_axis_deg``
+    about another axis, or the seal broke. Success (``info["is_success"]``): the
+    reference finished with the final angle within ``success_tolerance_deg`` of the
+    target, the seal never broke, and over the whole episode the edge slid at most
+    ``success_edge_slip`` and lifted at most ``success_edge_lift`` (m).
+    """
 
     edge_slip: float = 0.005
     lift_height: float = 0.003
     fall_angle_margin_deg: float = 35.0
     off_axis_deg: float = 20.0
     success_tolerance_deg: float = 3.0
+    success_edge_slip: float = 0.002
+    success_edge_lift: float = 0.001
 
 
 @dataclass(frozen=True)

@@ -111,8 +111,16 @@ class BlockTiltEnv(MujocoEnv):
     ``"edge_slipped"`` (the pivot edge slid 5 mm), ``"block_lifted"`` (the pivot edge
     left the table by 3 mm), ``"block_fell"`` (tilt 35° past the target or 20° about
     another axis). Truncation after ``max_episode_steps`` (the reference's steps plus
-    20 hold steps: 80 for 60°). ``info["is_success"]``: the reference finished, the
-    angle within 3° of the target, no failure.
+    20 hold steps: 80 for 60°). ``info["is_success"]``: the reference finished with the
+    angle within the task's tolerance of the target (``failure.success_tolerance_deg``,
+    3°), the seal never broke, the pivot edge never slid more than
+    ``failure.success_edge_slip`` (2 mm) nor lifted more than ``failure.success_edge_lift``
+    (1 mm), and no failure. ``info["failure_reasons"]`` lists what stands against a success
+    so far (the failure, ``"seal_broken"``, ``"edge_slipped"``, ``"block_lifted"``,
+    ``"off_target"``), measured by ``info["max_edge_slip"]``, ``info["max_edge_lift"]``
+    (m), ``info["seal_broken"]`` and, for the largest push, ``info["max_push"]`` (the
+    largest Fz of the contact wrench, N) and ``info["max_contact_force"]`` (its largest
+    norm, N), all over the episode so far.
 
     ## Info
     ``reset`` and ``step`` return the truth of the simulation in ``info`` (for evaluation
@@ -242,6 +250,7 @@ class BlockTiltEnv(MujocoEnv):
         self._off_axis_limit = np.deg2rad(failure.off_axis_deg)
         self._success_tolerance = np.deg2rad(failure.success_tolerance_deg)
         self._last_obs = np.zeros(OBSERVATION_SIZE)
+        self._reset_extremes()
 
     # ------------------------------------------------------------------ model set-up
     def _initialize_simulation(self) -> tuple[mujoco.MjModel, mujoco.MjData]:
@@ -264,6 +273,7 @@ class BlockTiltEnv(MujocoEnv):
             scene.place()
         self._step_count = 0
         self._failure = None
+        self._reset_extremes()
         scene.settle(self.config.control.settle_time)
         self._last_obs = self._get_obs()
         return self._last_obs
@@ -321,6 +331,13 @@ class BlockTiltEnv(MujocoEnv):
         """True tilt of the block about the pivot edge (task +y), rad (the scene's)."""
         return self.scene.object_angle()
 
+    def _reset_extremes(self) -> None:
+        """The episode's running extremes, measured at every step (and at the reset)."""
+        self._max_slip = 0.0
+        self._max_lift = -math.inf
+        self._max_push = -math.inf
+        self._max_force = 0.0
+
     def _get_info(self) -> dict[str, Any]:
         """Ground truth of the step from the scene: angle, edge slip and forces, contact wrench, failure."""
         limits = self.config.failure
@@ -341,12 +358,13 @@ class BlockTiltEnv(MujocoEnv):
                 self._failure = "edge_slipped"
             elif angle > self._fall_angle or off_axis > self._off_axis_limit:
                 self._failure = "block_fell"
+        fx, fy, fz = contact_wrench[:3].tolist()
+        self._max_slip = max(self._max_slip, slip)
+        self._max_lift = max(self._max_lift, lift)
+        self._max_push = max(self._max_push, fz)
+        self._max_force = max(self._max_force, math.sqrt(fx * fx + fy * fy + fz * fz))
         reference_done = self._step_count >= len(self.task.reference_angles)
-        success = (
-            reference_done
-            and self._failure is None
-            and abs(angle - self.task.target_angle) <= self._success_tolerance
-        )
+        reasons = self._failure_reasons(angle, reference_done)
         return {
             "object_angle": angle,
             "target_angle": self.task.target_angle,
@@ -359,10 +377,30 @@ class BlockTiltEnv(MujocoEnv):
             "seal_margin": seal_margin,
             "sealed": sealed,
             "cup_bend": scene.cup_bend(),
-            "is_success": bool(success),
+            "is_success": bool(reference_done and not reasons),
+            "failure_reasons": reasons,
+            "max_edge_slip": self._max_slip,
+            "max_edge_lift": self._max_lift,
+            "max_push": self._max_push,
+            "max_contact_force": self._max_force,
+            "seal_broken": scene.seal_broke,
             "failure": self._failure,
             "step": self._step_count,
         }
+
+    def _failure_reasons(self, angle: float, reference_done: bool) -> list[str]:
+        """Why the episode is not a success so far (empty: a success once the reference is done)."""
+        limits = self.config.failure
+        reasons = [self._failure] if self._failure is not None else []
+        if self.scene.seal_broke and "seal_broken" not in reasons:
+            reasons.append("seal_broken")
+        if self._max_slip > limits.success_edge_slip and "edge_slipped" not in reasons:
+            reasons.append("edge_slipped")
+        if self._max_lift > limits.success_edge_lift and "block_lifted" not in reasons:
+            reasons.append("block_lifted")
+        if reference_done and abs(angle - self.task.target_angle) > self._success_tolerance:
+            reasons.append("off_target")
+        return reasons
 
     def _reward(self, info: dict[str, Any]) -> tuple[float, dict[str, float]]:
         """Dense tracking reward with penalties; the terms go to ``info["reward_terms"]``."""
