@@ -54,9 +54,11 @@ class TwinRobot:
     def __init__(self, rig: RealRigConfig) -> None:
         cfg = rig.twin
         self.config = cfg
+        # the instant start: the cup seated on its pad, whose relative pose is the seal's seat below;
+        # the twin's robot then approaches and seals through its own EGM and vacuum logic
         env = gym.make("suction_gym/BlockTilt-v0", task=rig.task, finger_offset=rig.finger_offset,
                        tilt_direction=rig.tilt_direction, target_angle_deg=rig.target_angle_deg,
-                       perturbation=cfg.perturbation or None)
+                       perturbation=cfg.perturbation or None, start={"procedure": "instant"})
         self.sim: Any = env.unwrapped
         self.sim.reset(seed=cfg.seed)
         self.model, self.data, self.ids = self.sim.model, self.sim.data, self.sim.ids
