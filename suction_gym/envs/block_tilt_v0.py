@@ -117,10 +117,7 @@ class BlockTiltEnv(MujocoEnv):
     ``failure.success_edge_slip`` (2 mm) nor lifted more than ``failure.success_edge_lift``
     (1 mm), and no failure. ``info["failure_reasons"]`` lists what stands against a success
     so far (the failure, ``"seal_broken"``, ``"edge_slipped"``, ``"block_lifted"``,
-    ``"off_target"``), measured by ``info["max_edge_slip"]``, ``info["max_edge_lift"]``
-    (m), ``info["seal_broken"]`` and, for the largest push, ``info["max_push"]`` (the
-    largest Fz of the contact wrench, N) and ``info["max_contact_force"]`` (its largest
-    norm, N), all over the episode so far.
+    ``"off_target"``), measured by the episode's extremes in ``info`` (see Info).
 
     ## Info
     ``reset`` and ``step`` return the truth of the simulation in ``info`` (for evaluation
@@ -143,7 +140,13 @@ class BlockTiltEnv(MujocoEnv):
     | `sealed`             | the cup holds the block by suction                                 | bool   |
     | `cup_bend`           | the cup's true bend: norm of the x, y part of the rotation vector  | rad    |
     |                      | of its displacement (0 for the point finger)                       |        |
-    | `is_success`         | the reference finished, within 3° of the target, no failure        | bool   |
+    | `is_success`         | the reference finished and `failure_reasons` is empty              | bool   |
+    | `failure_reasons`    | what stands against a success so far (see Episode End)             | list   |
+    | `max_edge_slip`      | largest `edge_slip` of the episode so far                          | m      |
+    | `max_edge_lift`      | largest `edge_lift` of the episode so far                          | m      |
+    | `max_push`           | largest Fz of `contact_wrench` of the episode so far               | N      |
+    | `max_contact_force`  | largest norm of the force of `contact_wrench` so far               | N      |
+    | `seal_broken`        | the seal broke in this episode                                     | bool   |
     | `failure`            | None or the failure's name (see Episode End)                       | str    |
     | `step`               | control steps taken                                                |        |
     | `reward_terms`       | ``step`` only: the reward's terms (see Rewards); they sum to it    |        |
@@ -182,7 +185,10 @@ class BlockTiltEnv(MujocoEnv):
     * v0: initial version; the `effector` argument (point finger) added within v0, the
       suction-cup default unchanged. Within v0: ``info["contact_wrench"]`` and
       ``info["cup_bend"]`` added; ``info["seal_wrench"]`` is a deprecated alias of
-      ``contact_wrench`` (the same array), kept for this version only.
+      ``contact_wrench`` (the same array), kept for this version only. The start became the
+      rig's approach (``start``; the former start as ``start={"procedure": "instant"}``) and
+      ``is_success`` also requires no slip beyond 2 mm and no lift beyond 1 mm
+      (``failure_reasons`` and the episode's extremes added to ``info``).
     """
 
     metadata = {"render_modes": ["human", "rgb_array", "depth_array"], "render_fps": 20}
