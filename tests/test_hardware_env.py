@@ -197,7 +197,10 @@ def test_tilt_cone_refuses_a_commanded_pose(twin: Twin, fresh: gym.Env) -> None:
 
 def test_measured_pose_outside_the_box_is_a_fault_and_the_robot_holds(twin: Twin, fresh: gym.Env) -> None:
     twin.faults.feedback_offset = (0.0, 0.0, 0.03)  # the controller reports the wrist 3 cm higher
-    _, _, terminated, _, info = fresh.step(np.array([0.5, 0.0, 0.0, 0.0, 0.0, 0.0]))
+    for _ in range(5):  # the 3 cm jump is first taken for a corrupted datagram, until the robot could have moved so
+        _, _, terminated, _, info = fresh.step(np.array([0.5, 0.0, 0.0, 0.0, 0.0, 0.0]))
+        if terminated:
+            break
     assert terminated and info["fault"] == "egm:measured_pose_unsafe"
     time.sleep(0.03)  # the robot reaches the held set-point (it lags a cycle)
     held = twin.robot_pose_task()[0]

@@ -94,6 +94,9 @@ class TwinFaultConfig:
     egm_delay: float = 0.0  # s added to every EgmRobot
     egm_silence: bool = False  # no EgmRobot at all
     egm_garbage: float = 0.0  # EgmRobot replaced by random bytes
+    egm_missing: str = ""  # a bad copy of each EgmRobot first, without these fields (e.g. "feedBack.cartesian.pos.z")
+    egm_jump: tuple[float, ...] = (0.0, 0.0, 0.0)  # a bad copy first, its feedback position moved this far (m, EGM)
+    egm_bad_then_genuine: bool = True  # each bad copy followed by the genuine EgmRobot (same seqno)
     rdt_loss: float = 0.0
     rdt_reorder: float = 0.0
     rdt_delay: float = 0.0

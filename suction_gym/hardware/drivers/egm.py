@@ -36,7 +36,17 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from suction_gym.hardware.drivers import egm_pb
-from suction_gym.hardware.drivers.egm_cycle import CycleLimits, PoseLimits, Quat, Vec, qmul, qrot, rate_limit, slerp
+from suction_gym.hardware.drivers.egm_cycle import (
+    CycleLimits,
+    PoseLimits,
+    Quat,
+    Vec,
+    qangle,
+    qmul,
+    qrot,
+    rate_limit,
+    slerp,
+)
 from suction_gym.hardware.drivers.netutil import (
     MAX_GAP,
     REORDER_WINDOW,
@@ -62,6 +72,9 @@ class EgmConfig:
             address); port 0 picks a free one (tests).
         realtime_priority: SCHED_FIFO priority of the worker (1-99); None: normal.
         resync_after: s of silence after which the set-point restarts from the measured pose.
+        max_feedback_speed, max_feedback_angular_speed: how fast (m/s, rad/s) the measured
+            pose can move; an EgmRobot further from the last accepted one than that allows
+            in the elapsed time (at least one cycle) is malformed.
         orphan_timeout: s without the env's heartbeat after which the worker exits.
         start_timeout: s to wait for the worker to come up.
     """
@@ -70,6 +83,8 @@ class EgmConfig:
     port: int = 6510
     realtime_priority: int | None = 10
     resync_after: float = 0.1
+    max_feedback_speed: float = 0.5
+    max_feedback_angular_speed: float = 8.0
     orphan_timeout: float = 5.0
     start_timeout: float = 20.0
 
@@ -102,10 +117,17 @@ class SensorMessage:
 
 
 def _pose_tuple(cartesian: Any) -> tuple[tuple[float, float, float], tuple[float, float, float, float]] | None:
-    """(position m, unit quaternion) of an EgmPose, None if absent or not a valid pose."""
+    """(position m, unit quaternion) of an EgmPose, None if absent, incomplete or not a valid pose.
+
+    Presence, not value: protobuf's Python runtime does not enforce proto2 ``required``, so
+    an absent coordinate would read as 0.
+    """
     if not (cartesian.HasField("pos") and cartesian.HasField("orient")):
         return None
     p, o = cartesian.pos, cartesian.orient
+    if not (p.HasField("x") and p.HasField("y") and p.HasField("z") and o.HasField("u0") and o.HasField("u1")
+            and o.HasField("u2") and o.HasField("u3")):
+        return None
     x, y, z = p.x * 1e-3, p.y * 1e-3, p.z * 1e-3
     w, qx, qy, qz = o.u0, o.u1, o.u2, o.u3
     norm = math.sqrt(w * w + qx * qx + qy * qy + qz * qz)
@@ -219,7 +241,7 @@ class _St:
 
 
 #: worker fault codes
-FAULTS = {1: "commanded_pose_unsafe", 2: "measured_pose_unsafe", 3: "command_timeout"}
+FAULTS = {1: "commanded_pose_unsafe", 2: "measured_pose_unsafe", 3: "command_timeout", 4: "setpoint_unsafe"}
 
 
 def _seq_write(block: Any, values: list[float]) -> None:
@@ -289,6 +311,9 @@ def _worker_loop(config: EgmConfig, safety: CycleLimits, task_from_egm: Pose, so
     max_t, max_r = safety.max_cycle_translation, safety.max_cycle_rotation
     cmd_p: Vec = (0.0, 0.0, 0.0)
     cmd_q: Quat = (1.0, 0.0, 0.0, 0.0)
+    sent: tuple[Vec, Quat] | None = None  # the last set-point that went out
+    fb_last: tuple[Vec, Quat] | None = None  # the last accepted measured pose
+    max_v, max_w = config.max_feedback_speed, config.max_feedback_angular_speed
     initialized = False
     last_seqno: int | None = None
     last_rx = -math.inf
@@ -346,6 +371,16 @@ def _worker_loop(config: EgmConfig, safety: CycleLimits, task_from_egm: Pose, so
                 continue
             if 0 < delta <= MAX_GAP:
                 missed += delta - 1
+        if fb_last is not None:  # a jump the robot cannot make in the elapsed time: a corrupted datagram
+            reach = max(now - last_rx, EGM_CYCLE)
+            dx, dy, dz = fb_p[0] - fb_last[0][0], fb_p[1] - fb_last[0][1], fb_p[2] - fb_last[0][2]
+            if dx * dx + dy * dy + dz * dz > (max_v * reach) ** 2 or qangle(fb_q, fb_last[1]) > max_w * reach:
+                log.write(EGM, RX, data, now)
+                malformed += 1
+                st[_St.MALFORMED + o] = malformed
+                _seq_write(status_block, st)
+                continue
+        fb_last = (fb_p, fb_q)
         last_seqno = seqno
         rx += 1
         cmd = last_cmd = _seq_read(cmd_block, last_cmd, tries=8)
@@ -353,7 +388,8 @@ def _worker_loop(config: EgmConfig, safety: CycleLimits, task_from_egm: Pose, so
             clear_applied = cmd[C.CLEAR_ID]
             fault = 0
         running = motor == egm_pb.MOTORS_ON and mci == egm_pb.MCI_RUNNING
-        if not initialized or not running or now - last_rx > config.resync_after:
+        resync = not initialized or not running or now - last_rx > config.resync_after
+        if resync:
             if initialized and running:
                 resyncs += 1
             cmd_p, cmd_q = fb_p, fb_q
@@ -384,17 +420,34 @@ def _worker_loop(config: EgmConfig, safety: CycleLimits, task_from_egm: Pose, so
                     cmd_p, cmd_q = next_p, next_q
                 else:
                     fault = 1
-        out_seq += 1
-        reply = encode_sensor(out_seq, tm, cmd_p, cmd_q)
-        try:
-            sock.sendto(reply, address)
-            tx += 1
-        except OSError:
-            pass
+        # every pose that goes out passes the limits, whatever produced it: a resync holds where the robot
+        # is only if that lies within the measured margins; otherwise the box and cone, and one cycle's move
+        if resync or sent is None:
+            safe = limits.ok(*task_pose(cmd_p, cmd_q), measured=True)
+        else:
+            (sp, sq) = sent
+            ex, ey, ez = cmd_p[0] - sp[0], cmd_p[1] - sp[1], cmd_p[2] - sp[2]
+            safe = (limits.ok(*task_pose(cmd_p, cmd_q)) and ex * ex + ey * ey + ez * ez <= (max_t + 1e-9) ** 2
+                    and qangle(cmd_q, sq) <= max_r + 1e-9)
+        log.write(EGM, RX, data, now)
+        if safe:
+            out_seq += 1
+            reply = encode_sensor(out_seq, tm, cmd_p, cmd_q)
+            try:
+                sock.sendto(reply, address)
+                tx += 1
+            except OSError:
+                pass
+            sent = (cmd_p, cmd_q)
+            log.write(EGM, TX, reply)
+        else:  # say nothing: the controller's own EGM supervision stops the robot
+            fault = 4
+            if sent is not None:
+                cmd_p, cmd_q = sent
+            else:
+                initialized = False
         proc = time.perf_counter() - t0
         proc_max = max(proc_max, proc)
-        log.write(EGM, RX, data, now)
-        log.write(EGM, TX, reply)
         # the measured pose
         if running and not limits.ok(*task_pose(fb_p, fb_q), measured=True):
             fault = fault or 2

@@ -70,6 +70,12 @@ def qturn(axis: Vec, angle: float, q: Quat) -> Quat:
     return qnormalize(qmul((math.cos(h), axis[0] * sh, axis[1] * sh, axis[2] * sh), q))
 
 
+def qangle(a: Quat, b: Quat) -> float:
+    """Angle of the rotation between two unit quaternions, rad."""
+    dot = abs(a[0] * b[0] + a[1] * b[1] + a[2] * b[2] + a[3] * b[3])
+    return 2.0 * math.acos(min(1.0, dot))
+
+
 def slerp(a: Quat, b: Quat, s: float) -> Quat:
     b, angle, axis = qdelta(a, b)
     return qturn(axis, s * angle, a)

@@ -28,7 +28,7 @@ from suction_gym.hardware.drivers.netutil import (
 )
 from suction_gym.hardware.geometry import Pose
 from suction_gym.hardware.log import EGM, RX, DatagramLog
-from suction_gym.hardware.twin.faults import FaultyLink, TwinFaults
+from suction_gym.hardware.twin.faults import FaultyLink, TwinFaults, without_fields
 from suction_gym.hardware.twin.robot import TwinRobot
 
 
@@ -100,8 +100,20 @@ class EgmController:
                 data = encode_robot(seqno, tm, fb.position, fb.quat, planned.position, planned.quat, motors, mci,
                                     egm_pb.RAPID_RUNNING, convergence=bool(np.allclose(robot_p, target_p, atol=1e-4)))
                 sent = time.time()
-                link.emit(data, self.client, faults.egm_loss, faults.egm_reorder, faults.egm_delay,
-                          faults.egm_garbage)
+                if faults.egm_missing or any(faults.egm_jump):
+                    bad = data
+                    if any(faults.egm_jump):
+                        jumped = fb.position + np.asarray(faults.egm_jump, dtype=np.float64)
+                        bad = encode_robot(seqno, tm, jumped, fb.quat, planned.position, planned.quat, motors, mci,
+                                           egm_pb.RAPID_RUNNING)
+                    if faults.egm_missing:
+                        bad = without_fields(bad, faults.egm_missing)
+                    link.emit(bad, self.client)
+                    if not faults.egm_bad_then_genuine:
+                        data = b""
+                if data:
+                    link.emit(data, self.client, faults.egm_loss, faults.egm_reorder, faults.egm_delay,
+                              faults.egm_garbage)
                 pending[tm] = sent
                 if len(pending) > 64:
                     pending.pop(next(iter(pending)))

@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from suction_gym.hardware.config import TwinFaultConfig
+from suction_gym.hardware.drivers import egm_pb
 from suction_gym.hardware.log import RDT, TX, DatagramLog
 
 
@@ -38,6 +39,23 @@ def _convert(name: str, current: Any, value: Any) -> Any:
             raise ValueError(f"twin fault {name} needs {len(current)} values, got {len(values)}")
         return values
     return value
+
+
+def without_fields(data: bytes, paths: str) -> bytes:
+    """An ``EgmRobot`` datagram with the fields at ``paths`` (comma-separated, dotted) left out.
+
+    protobuf's Python runtime parses such a message without complaint (proto2 ``required``
+    is not enforced), so this is what a controller bug or a corrupted datagram looks like
+    to the client.
+    """
+    message = egm_pb.EgmRobot.FromString(data)
+    for path in (p.strip() for p in paths.split(",") if p.strip()):
+        *parents, name = path.split(".")
+        node = message
+        for parent in parents:
+            node = getattr(node, parent)
+        node.ClearField(name)
+    return message.SerializePartialToString()
 
 
 class TwinFaults:
@@ -66,6 +84,12 @@ class TwinFaults:
             raise KeyError(f"unknown twin fault(s) {unknown}; known: {sorted(known)}")
         current = self.current
         converted = {name: _convert(name, getattr(current, name), value) for name, value in values.items()}
+        if converted.get("egm_missing"):
+            try:
+                without_fields(egm_pb.EgmRobot().SerializePartialToString(), converted["egm_missing"])
+            except (AttributeError, ValueError) as error:
+                raise ValueError(f"twin fault egm_missing: no field {converted['egm_missing']!r} in EgmRobot "
+                                 f"({error})") from error
         object.__setattr__(self, "current", dataclasses.replace(current, **converted))
 
     def reset(self) -> None:

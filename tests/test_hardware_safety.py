@@ -1,0 +1,122 @@
+"""Hardware safety holes (issue 13) driven through the twin's fault injection: each test fails on the old stack.
+
+Missing fields and jumps in EgmRobot, foreign senders, single-record status errors,
+faults between steps, the workspace edge, dry run and the smaller items. Timings are
+not asserted here: ``scripts/measure_safety.py`` measures them for ``docs/safety.md``.
+"""
+
+from __future__ import annotations
+
+import gc
+import time
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import suction_gym  # noqa: F401  (registers the envs)
+from suction_gym.hardware import REAL_ENV_ID
+from suction_gym.hardware.geometry import Pose
+from suction_gym.hardware.real.safety import check_pose
+from suction_gym.hardware.twin import Twin, loopback_rig_config
+
+START_Z = 0.1107  # the light task's nominal wrist height
+WATCHDOGS = {"egm_timeout": 0.15, "ft_timeout": 0.15}  # the twin shares this process: a little slack
+RIG = {
+    "safety": {"workspace_max": [0.20, 0.08, START_Z + 0.015], **WATCHDOGS},
+    "episode": {"approach_speed": 0.05, "settle_time": 0.1, "sigint_handler": False},
+}
+
+
+def _make(twin: Twin, **kwargs) -> gym.Env:
+    return gym.make(REAL_ENV_ID, config=twin.rig, overrides=twin.rig_overrides(), **kwargs)
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _quiet_collector():
+    gc.collect()
+    gc.freeze()
+    yield
+    gc.unfreeze()
+
+
+@pytest.fixture(scope="module")
+def twin():
+    twin = Twin(loopback_rig_config("twin", RIG)).start()
+    yield twin
+    twin.stop()
+
+
+@pytest.fixture(scope="module")
+def env(twin):
+    env = _make(twin)
+    yield env
+    env.close()
+
+
+@pytest.fixture()
+def fresh(twin, env):
+    """The module's env reset, every twin fault off before and after."""
+    twin.reset_faults()
+    twin.set_motors(True)
+    env.reset(seed=0)
+    yield env
+    twin.reset_faults()
+    twin.set_motors(True)
+
+
+def _set_points_task(twin: Twin, since: float) -> list[Pose]:
+    """The set-points the twin's controller received since ``since`` (monotonic), in the task frame."""
+    task_from_egm = Pose.from_values(twin.rig.egm_from_task).inverse()
+    return [task_from_egm * Pose(p, q) for t, p, q in list(twin.egm.sensor_poses) if t >= since]
+
+
+# ---------------------------------------------------------------------- 1: malformed EgmRobot
+@pytest.mark.parametrize("bad", [
+    {"egm_missing": "feedBack.cartesian.pos.z"},  # reads as z = 0: 19 cm below the wrist, outside the box
+    {"egm_missing": "feedBack.cartesian.orient.u0"},
+    {"egm_jump": (0.0, 0.0, -0.19)},
+    {"feedback_offset": (0.0, 0.0, -0.19)},  # a whole stream that says so: the resync pose is refused
+], ids=["missing_z", "missing_u0", "jump_outside_box", "offset_stream"])
+def test_a_malformed_egm_robot_after_a_gap_never_becomes_the_set_point(twin: Twin, fresh: gym.Env, bad: dict) -> None:
+    egm = fresh.unwrapped.egm
+    safety = fresh.unwrapped.safety
+    fresh.step(np.zeros(6))
+    time.sleep(0.05)
+    before = twin.robot_pose_task()[0]
+    malformed = egm.status().malformed
+    since = time.monotonic()
+    twin.faults.egm_silence = True
+    time.sleep(0.5)  # longer than egm.resync_after: the next EgmRobot starts a new session
+    twin.faults.update(egm_silence=False, **bad)  # each EgmRobot first as a bad copy, then as it is
+    time.sleep(0.15)
+    twin.reset_faults()
+    time.sleep(0.1)
+    set_points = _set_points_task(twin, since)
+    assert set_points, "the controller got no answer at all"
+    for pose in set_points:  # every pose that went out passes the workspace and tilt limits
+        assert check_pose(safety, pose.position, pose.quat) is None
+    if "feedback_offset" in bad:
+        assert egm.status().fault == "setpoint_unsafe"  # latched until the next reset
+    else:
+        assert egm.status().malformed > malformed  # counted and ignored
+    np.testing.assert_allclose(twin.robot_pose_task()[0], before, atol=1e-3)  # the robot stayed
+
+
+def test_a_measured_pose_jumping_further_than_the_robot_can_move_is_ignored(twin: Twin, fresh: gym.Env) -> None:
+    egm = fresh.unwrapped.egm
+    fresh.step(np.zeros(6))
+    time.sleep(0.05)
+    truth = twin.robot_pose_task()[0]
+    malformed = egm.status().malformed
+    twin.faults.egm_jump = (0.05, 0.0, 0.0)  # 5 cm sideways (inside the box) in one 4 ms cycle: 12 m/s
+    seen = []
+    deadline = time.monotonic() + 0.15
+    while time.monotonic() < deadline:
+        seen.append(egm.status().position)
+        time.sleep(0.005)
+    twin.faults.egm_jump = (0.0, 0.0, 0.0)
+    np.testing.assert_allclose(seen, np.tile(truth, (len(seen), 1)), atol=1e-3)  # the env saw the true wrist
+    assert egm.status().malformed > malformed
+    _, _, terminated, _, info = fresh.step(np.zeros(6))
+    assert not terminated, info["fault"]
