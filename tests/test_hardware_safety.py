@@ -120,3 +120,47 @@ def test_a_measured_pose_jumping_further_than_the_robot_can_move_is_ignored(twin
     assert egm.status().malformed > malformed
     _, _, terminated, _, info = fresh.step(np.zeros(6))
     assert not terminated, info["fault"]
+
+
+# ---------------------------------------------------------------------- 4: safety between steps
+@pytest.mark.parametrize(("fault", "expected"), [
+    ({"wrench_offset": (0.0, 0.0, -30.0, 0.0, 0.0, 0.0)}, "wrench_hold"),  # beyond the 25 N hold level
+    ({"rdt_silence": True}, "ft_timeout"),
+], ids=["wrench", "ft_silence"])
+def test_a_fault_between_steps_is_latched_and_ends_the_next_step(twin: Twin, fresh: gym.Env, fault: dict,
+                                                                 expected: str) -> None:
+    egm = fresh.unwrapped.egm
+    assert not fresh.step(np.zeros(6))[2]
+    twin.faults.update(**fault)  # while the agent thinks
+    time.sleep(0.3)
+    twin.reset_faults()
+    time.sleep(0.1)  # gone again before the next step
+    motion = egm.status().motion_id
+    _, _, terminated, _, info = fresh.step(np.array([0.5, 0.0, 0.0, 0.0, 0.0, 0.0]))
+    assert terminated and info["fault"] == expected
+    assert egm.status().motion_id == motion  # nothing more was sent
+
+
+@pytest.fixture()
+def slow_rig():
+    """A twin and env whose per-cycle limit makes a full step's motion outlast the step (5 mm at 5 mm/s)."""
+    rig = loopback_rig_config("twin", {**RIG, "safety": {**RIG["safety"], "max_cycle_translation": 0.00002,
+                                                          "command_timeout": 0.2}})
+    twin = Twin(rig).start()
+    env = _make(twin)
+    yield twin, env
+    env.close()
+    twin.stop()
+
+
+def test_a_silent_main_thread_holds_a_motion_still_under_way(slow_rig) -> None:
+    twin, env = slow_rig
+    env.reset(seed=0)
+    start = twin.robot_pose_task()[0]
+    _, _, terminated, _, info = env.step(np.array([1.0, 0.0, 0.0, 0.0, 0.0, 0.0]))  # 5 mm, about 1 s of motion
+    assert not terminated, info["fault"]
+    time.sleep(1.5)  # the agent (or a hung main thread) says nothing for longer than command_timeout
+    moved = twin.robot_pose_task()[0][0] - start[0]
+    assert moved < 0.004, f"the robot went on for {moved * 1e3:.2f} mm"  # held well before the 5 mm
+    _, _, terminated, _, info = env.step(np.zeros(6))
+    assert terminated and info["fault"] == "command_timeout"

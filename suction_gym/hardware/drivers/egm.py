@@ -223,8 +223,21 @@ class _Cmd:
 
     SEQ, MODE, HEARTBEAT, MOTION_ID, T_START, DURATION = 0, 1, 2, 3, 4, 5
     START_P, START_Q, GOAL_P, GOAL_Q = slice(6, 9), slice(9, 13), slice(13, 16), slice(16, 20)
-    CLEAR_ID, DRY_RUN = 20, 21
-    SIZE = 22
+    CLEAR_ID, DRY_RUN, MAIN_BEAT, WATCH = 20, 21, 22, 23
+    SIZE = 24
+
+
+class _Ft:
+    """Layout of the env's F/T thread -> worker block (what the worker watches between the env's steps)."""
+
+    SEQ, T_HEALTHY, FAULT_RECORDS, FAULT_STATUS, LEVEL = 0, 1, 2, 3, 4
+    SIZE = 5
+
+
+#: what the worker watches (bits of the WATCH command)
+WATCH_FT, WATCH_WRENCH = 1, 2
+#: wrench levels the env reports
+LEVEL_NONE, LEVEL_HOLD, LEVEL_RETREAT = 0, 1, 2
 
 
 class _St:
@@ -236,12 +249,13 @@ class _St:
     CMD_P, CMD_Q = slice(22, 25), slice(25, 29)
     RX_COUNT, TX_COUNT, MALFORMED, MISSED, LATE = 29, 30, 31, 32, 33
     FAULT, PROC, PROC_MAX, MOTION_ID, PROGRESS, INITIALIZED = 34, 35, 36, 37, 38, 39
-    T_FIRST, LIMITED, RESYNCS, CLEAR_ID, T_ALIVE, HAS_PLANNED = 40, 41, 42, 43, 44, 45
-    SIZE = 46
+    T_FIRST, LIMITED, RESYNCS, CLEAR_ID, T_ALIVE, HAS_PLANNED, FT_STATUS = 40, 41, 42, 43, 44, 45, 46
+    SIZE = 47
 
 
 #: worker fault codes
-FAULTS = {1: "commanded_pose_unsafe", 2: "measured_pose_unsafe", 3: "command_timeout", 4: "setpoint_unsafe"}
+FAULTS = {1: "commanded_pose_unsafe", 2: "measured_pose_unsafe", 3: "command_timeout", 4: "setpoint_unsafe",
+          5: "ft_timeout", 6: "ft_status", 7: "wrench_hold", 8: "wrench_retreat"}
 
 
 def _seq_write(block: Any, values: list[float]) -> None:
@@ -279,7 +293,8 @@ def _seq_read(block: Any, fallback: list[float] | None = None, tries: int = 50) 
 
 # ---------------------------------------------------------------------- worker
 def _worker_main(config: EgmConfig, safety: CycleLimits, egm_from_task: list[float], cmd_block: Any,
-                 status_block: Any, ready: Any, stop: Any, log_path: str | None, parent_pid: int) -> None:
+                 status_block: Any, ft_block: Any, ready: Any, stop: Any, log_path: str | None,
+                 parent_pid: int) -> None:
     """The EGM loop (runs in its own process; see the module docstring)."""
     try:
         scheduling = set_realtime(config.realtime_priority)
@@ -293,14 +308,14 @@ def _worker_main(config: EgmConfig, safety: CycleLimits, egm_from_task: list[flo
     log = DatagramLog(log_path)
     task_from_egm = Pose.from_values(egm_from_task).inverse()
     try:
-        _worker_loop(config, safety, task_from_egm, sock, cmd_block, status_block, stop, log, parent_pid)
+        _worker_loop(config, safety, task_from_egm, sock, cmd_block, status_block, ft_block, stop, log, parent_pid)
     finally:
         sock.close()
         log.close()
 
 
 def _worker_loop(config: EgmConfig, safety: CycleLimits, task_from_egm: Pose, sock: socket.socket, cmd_block: Any,
-                 status_block: Any, stop: Any, log: DatagramLog, parent_pid: int) -> None:
+                 status_block: Any, ft_block: Any, stop: Any, log: DatagramLog, parent_pid: int) -> None:
     st = [0.0] * (_St.SIZE - 1)  # the status values without the seq slot
     o = -1  # status index offset (st excludes slot 0)
     buffer = bytearray(4096)
@@ -326,6 +341,10 @@ def _worker_loop(config: EgmConfig, safety: CycleLimits, task_from_egm: Pose, so
     proc_max = 0.0
     last_alive_check = time.monotonic()
     last_cmd = _seq_read(cmd_block)
+    last_ft = _seq_read(ft_block)
+    ft_faults_cleared = last_ft[_Ft.FAULT_RECORDS]  # faulty F/T records seen before the last clear
+    ft_status = 0
+    was_limited = False
     C = _Cmd
 
     def task_pose(p: Vec, q: Quat) -> tuple[Vec, Quat]:
@@ -384,9 +403,11 @@ def _worker_loop(config: EgmConfig, safety: CycleLimits, task_from_egm: Pose, so
         last_seqno = seqno
         rx += 1
         cmd = last_cmd = _seq_read(cmd_block, last_cmd, tries=8)
+        ft = last_ft = _seq_read(ft_block, last_ft, tries=8)
         if cmd[C.CLEAR_ID] != clear_applied:
             clear_applied = cmd[C.CLEAR_ID]
             fault = 0
+            ft_faults_cleared = ft[_Ft.FAULT_RECORDS]
         running = motor == egm_pb.MOTORS_ON and mci == egm_pb.MCI_RUNNING
         resync = not initialized or not running or now - last_rx > config.resync_after
         if resync:
@@ -400,14 +421,24 @@ def _worker_loop(config: EgmConfig, safety: CycleLimits, task_from_egm: Pose, so
         if cmd[C.MOTION_ID] != motion_applied:
             motion_applied = cmd[C.MOTION_ID]
             motion_cancelled = False
+        # what must hold at all times, also while the env's main thread is elsewhere (the agent thinking, or hung)
+        watch = int(cmd[C.WATCH])
+        if running and not fault and watch:
+            if watch & WATCH_FT and ft[_Ft.FAULT_RECORDS] > ft_faults_cleared:
+                fault, ft_status = 6, int(ft[_Ft.FAULT_STATUS])
+            elif watch & WATCH_FT and now - ft[_Ft.T_HEALTHY] > safety.ft_timeout:
+                fault = 5
+            elif watch & WATCH_WRENCH and ft[_Ft.LEVEL] >= LEVEL_HOLD:
+                fault = 8 if ft[_Ft.LEVEL] >= LEVEL_RETREAT else 7
         # the set-point for this cycle
         progress = 1.0
+        catching_up, was_limited = was_limited, False  # last cycle's set-point fell short of the motion
         moving = running and not fault and not motion_cancelled and cmd[C.MODE] == 1.0 and cmd[C.DRY_RUN] == 0.0
         if moving:
             duration = cmd[C.DURATION]
             progress = 1.0 if duration <= 0 else min(1.0, max(0.0, (now - cmd[C.T_START]) / duration))
-            if progress < 1.0 and now - cmd[C.HEARTBEAT] > safety.command_timeout:
-                fault = 3
+            if (progress < 1.0 or catching_up) and now - cmd[C.MAIN_BEAT] > safety.command_timeout:
+                fault = 3  # a motion still under way and the env's main thread silent: hold
             else:
                 s0, g0 = C.START_P.start, C.GOAL_P.start
                 desired_p = (cmd[s0] + progress * (cmd[g0] - cmd[s0]),
@@ -471,6 +502,7 @@ def _worker_loop(config: EgmConfig, safety: CycleLimits, task_from_egm: Pose, so
         st[_St.MOTION_ID + o] = motion_applied
         st[_St.PROGRESS + o] = progress if moving else 1.0
         st[_St.INITIALIZED + o], st[_St.CLEAR_ID + o], st[_St.T_ALIVE + o] = 1.0, clear_applied, now
+        st[_St.FT_STATUS + o] = ft_status
         _seq_write(status_block, st)
 
 
@@ -506,6 +538,7 @@ class EgmStatus:
     initialized: bool
     worker_age: float  # s since the worker last showed it is alive
     cleared: int  # the last fault clear the worker applied (see :meth:`EgmClient.clear_fault`)
+    ft_status: int  # the F/T status word behind an ``ft_status`` fault
 
     @property
     def running(self) -> bool:
@@ -553,9 +586,11 @@ class EgmClient:
         ctx = _context()
         self._cmd = RawArray("d", _Cmd.SIZE)
         self._status = RawArray("d", _St.SIZE)
+        self._ft = RawArray("d", _Ft.SIZE)
+        self._ft_values = [0.0] * (_Ft.SIZE - 1)
         self._cmd_values = [0.0] * (_Cmd.SIZE - 1)
         self._cmd_values[_Cmd.DRY_RUN - 1] = 1.0 if dry_run else 0.0
-        self._cmd_values[_Cmd.HEARTBEAT - 1] = time.monotonic()
+        self._cmd_values[_Cmd.HEARTBEAT - 1] = self._cmd_values[_Cmd.MAIN_BEAT - 1] = time.monotonic()
         _seq_write(self._cmd, self._cmd_values)
         self._stop = ctx.Event()
         self._process: Any = None
@@ -582,7 +617,7 @@ class EgmClient:
         parent, child = self._ctx.Pipe(duplex=False)
         self._process = self._ctx.Process(
             target=_worker_main, name="egm-worker", daemon=True,
-            args=(self.config, self.safety, self.egm_from_task.as_values(), self._cmd, self._status, child,
+            args=(self.config, self.safety, self.egm_from_task.as_values(), self._cmd, self._status, self._ft, child,
                   self._stop, self.log_path, os.getpid()))
         with without_main_module():
             self._process.start()
@@ -647,12 +682,33 @@ class EgmClient:
         self._motion_id += 1
         self._write(START_P=start.position, START_Q=start.quat, GOAL_P=goal.position, GOAL_Q=goal.quat,
                     DURATION=max(0.0, duration), T_START=time.monotonic(), MODE=1, MOTION_ID=self._motion_id,
-                    HEARTBEAT=time.monotonic())
+                    MAIN_BEAT=time.monotonic())
         return self._motion_id
 
     def hold(self) -> None:
         """Freeze the set-point where it is."""
-        self._write(MODE=0, HEARTBEAT=time.monotonic())
+        self._write(MODE=0, MAIN_BEAT=time.monotonic())
+
+    def beat(self) -> None:
+        """Show the worker that the env's main thread is alive (a motion under way holds without it)."""
+        self._write(MAIN_BEAT=time.monotonic())
+
+    def watch(self, ft: bool, wrench: bool) -> None:
+        """What the worker holds on by itself, every cycle: a stale or faulty F/T stream, the wrench levels."""
+        self._write(WATCH=(WATCH_FT if ft else 0) | (WATCH_WRENCH if wrench else 0))
+
+    def report_ft(self, healthy_time: float, fault_records: int, fault_status: int, level: int) -> None:
+        """The F/T stream's state for the worker (from the thread that receives it).
+
+        Args:
+            healthy_time: monotonic time of the last healthy record.
+            fault_records: records with a non-zero status so far (the worker faults when it grows).
+            fault_status: the status word of the last of them.
+            level: the wrench's level now, ``LEVEL_NONE``, ``LEVEL_HOLD`` or ``LEVEL_RETREAT``.
+        """
+        values = self._ft_values
+        values[0], values[1], values[2], values[3] = healthy_time, fault_records, fault_status, level
+        _seq_write(self._ft, values)
 
     def clear_fault(self) -> int:
         """Ask the worker to drop its latched fault (applied with the next EgmRobot); returns the request's id."""
@@ -688,6 +744,7 @@ class EgmClient:
             proc_time=v[_St.PROC], max_proc_time=v[_St.PROC_MAX], motion_id=int(v[_St.MOTION_ID]),
             progress=v[_St.PROGRESS], initialized=bool(v[_St.INITIALIZED]),
             worker_age=now - v[_St.T_ALIVE] if v[_St.T_ALIVE] else math.inf, cleared=int(v[_St.CLEAR_ID]),
+            ft_status=int(v[_St.FT_STATUS]),
         )
 
     def wait(self, predicate: Any, timeout: float, poll: float = 0.002) -> EgmStatus | None:

@@ -28,6 +28,7 @@ class CycleLimits(Protocol):
     max_cycle_translation: float
     max_cycle_rotation: float
     command_timeout: float
+    ft_timeout: float
 
 
 Vec = tuple[float, float, float]

@@ -221,7 +221,8 @@ class NetFTClient:
         buffer_size: healthy samples kept for averaging.
         log: datagram log (every request sent and datagram received).
         local_host: address to bind (the box answers to the requester's address).
-        on_record: optional callback ``(record, wrench_si, t)`` on the receive thread.
+        on_record: optional callback ``(record, wrench_si, t)`` on the receive thread, for every
+            in-order record (faulty ones included, after the stats count them).
     """
 
     def __init__(self, host: str, port: int = RDT_PORT, calibration: NetFTCalibration | None = None,
@@ -330,16 +331,16 @@ class NetFTClient:
                 self._last_time = t
                 self.stats.received += 1
                 self.stats.last_status = record.status
+                wrench = calibration.to_si(record.counts) if calibration is not None else np.zeros(6)
                 if record.status != 0:
                     self.stats.faults += 1
                     self.stats.last_fault_status = record.status
-                    continue
-                wrench = calibration.to_si(record.counts) if calibration is not None else np.zeros(6)
-                slot = self._count % len(self._buffer)
-                self._buffer[slot] = wrench
-                self._times[slot] = t
-                self._count += 1
-                self._last_healthy_time = t
+                else:
+                    slot = self._count % len(self._buffer)
+                    self._buffer[slot] = wrench
+                    self._times[slot] = t
+                    self._count += 1
+                    self._last_healthy_time = t
             if self.on_record is not None:
                 self.on_record(record, wrench, t)
 
@@ -352,6 +353,11 @@ class NetFTClient:
     @property
     def last_record(self) -> RdtRecord | None:
         return self._last_record
+
+    @property
+    def last_healthy_time(self) -> float:
+        """Monotonic time of the last healthy record (-inf before the first)."""
+        return self._last_healthy_time
 
     def age(self, now: float | None = None) -> float:
         """Seconds since the last in-order record (inf before the first)."""

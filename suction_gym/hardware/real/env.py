@@ -21,7 +21,7 @@ from numpy.typing import NDArray
 
 from suction_gym.hardware.config import RealRigConfig, load_rig_config
 from suction_gym.hardware.drivers import egm_pb
-from suction_gym.hardware.drivers.egm import EgmClient, EgmStatus
+from suction_gym.hardware.drivers.egm import LEVEL_HOLD, LEVEL_NONE, LEVEL_RETREAT, EgmClient, EgmStatus
 from suction_gym.hardware.drivers.netft import NetFTClient, describe_status, fetch_calibration
 from suction_gym.hardware.drivers.rws import RwsClient, tls_context
 from suction_gym.hardware.geometry import (
@@ -173,6 +173,10 @@ class BlockTiltRealEnv(gym.Env):
         self._last_obs = np.zeros(OBSERVATION_SIZE)
         self._estimate: float | None = None
         self._wrench_checks = True
+        self._watch_quat = np.asarray(self.task.initial_wrist_quat, dtype=np.float64).copy()  # for the F/T thread
+        self._ft_records = 0
+        self._ft_level = LEVEL_NONE
+        self.netft.on_record = self._on_ft_record
         self.shutdown_reason: str | None = None
         self._previous_sigint: Any = None
         try:
@@ -256,9 +260,37 @@ class BlockTiltRealEnv(gym.Env):
             input("Place the block flat at its start position, then press Enter: ")
 
     # ------------------------------------------------------------------ motion and monitoring
+    def _on_ft_record(self, record: Any, wrench: NDArray[np.float64], t: float) -> None:
+        """On the F/T thread, every record: the stream's health and the wrench's level to the EGM worker.
+
+        The worker holds on them by itself every cycle, so they hold between steps too (the
+        agent thinking, the main thread hung). The level is recomputed every fourth record
+        (4 ms at 1 kHz), at the last observed tool orientation.
+        """
+        self._ft_records += 1
+        if self._ft_records % 4 == 0 or record.status != 0:
+            samples, _ = self.netft.latest(self.pipeline.config.average_samples)
+            if len(samples):
+                level = wrench_level(self.safety, self.pipeline.wrench(samples, self._watch_quat))
+                self._ft_level = {None: LEVEL_NONE, "hold": LEVEL_HOLD, "retreat": LEVEL_RETREAT}[level]
+        stats = self.netft.stats
+        self.egm.report_ft(self.netft.last_healthy_time, stats.faults, stats.last_fault_status, self._ft_level)
+
+    def _arm(self, wrench: bool) -> None:
+        """What the EGM worker holds on between the env's checks: the F/T stream always, the wrench if asked."""
+        self.egm.watch(ft=True, wrench=wrench)
+
+    #: worker faults that are the env's own checks made in the worker, named as the env names them
+    _WORKER_CHECKS = ("ft_timeout", "wrench_hold", "wrench_retreat", "command_timeout")
+
     def _check(self, now: float, status: EgmStatus | None = None) -> str | None:
         """The first safety fault at this instant, or None."""
+        self.egm.beat()
         st = status or self.egm.status()
+        if st.fault == "ft_status":
+            return f"ft_status:{describe_status(st.ft_status)}"
+        if st.fault in self._WORKER_CHECKS:
+            return st.fault
         if st.fault:
             return f"egm:{st.fault}"
         if st.age > self.safety.egm_timeout:
@@ -318,9 +350,18 @@ class BlockTiltRealEnv(gym.Env):
         return fault
 
     def _retreat(self) -> None:
-        """Release the vacuum and back off ``retreat_distance`` along the tool's -z, then hold."""
+        """Release the vacuum and back off ``retreat_distance`` along the tool's -z, then hold.
+
+        The worker's wrench watch is off for the way back (the wrench that sent the robot back
+        is still there) and its latched fault cleared; the F/T watch stays on.
+        """
         with contextlib.suppress(Exception):
             self._vacuum(False)
+        self._arm(wrench=False)
+        clear = self.egm.clear_fault()
+        if self.egm.wait(lambda s: s.cleared >= clear, self.safety.egm_timeout) is None:
+            self.egm.hold()
+            return
         tool_z = quat_to_matrix(self._cmd_q)[:, 2]
         goal = np.clip(self._cmd_p - self.safety.retreat_distance * tool_z, self.safety.workspace_min,
                        self.safety.workspace_max)
@@ -386,8 +427,12 @@ class BlockTiltRealEnv(gym.Env):
             raise
 
     def _reset(self, bias: bool) -> tuple[NDArray[np.float64], dict[str, Any]]:
-        clear = self.egm.clear_fault()
+        self.egm.watch(ft=False, wrench=False)  # until the F/T stream is (back) up
         self._connect()
+        # the faults of the last episode go; a new healthy record first, so that every record before it
+        # (a faulty one still in flight included) was counted before the worker takes its baseline
+        self.netft.wait_samples(1, self.rig.netft.start_timeout)
+        clear = self.egm.clear_fault()
         if self.egm.wait(lambda s: s.cleared >= clear, self.episode_config.egm_start_timeout) is None:
             raise HardwareError(f"the EGM worker did not clear its fault {self.egm.status().fault!r} within "
                                 f"{self.episode_config.egm_start_timeout} s")
@@ -403,6 +448,7 @@ class BlockTiltRealEnv(gym.Env):
                     and (not ep.use_vacuum or self.dry_run or self.rws.vacuum()))
         fault = None
         self._wrench_checks = False  # reset motions with the cup free or sealing: watchdogs only
+        self._arm(wrench=False)
         try:
             if not at_start or (bias and ep.approach_height > 0):
                 self._vacuum(False)
@@ -423,6 +469,7 @@ class BlockTiltRealEnv(gym.Env):
                 self.bias()
             if fault is None:
                 self._wrench_checks = True
+                self._arm(wrench=True)
                 fault = self._settle(ep.settle_time)
         finally:
             self._wrench_checks = True
@@ -497,6 +544,7 @@ class BlockTiltRealEnv(gym.Env):
     def _observe(self, status: EgmStatus | None = None) -> NDArray[np.float64]:
         st = status or self.egm.status()
         quat = hemisphere(st.quat, TOOL_DOWN_QUAT)
+        self._watch_quat = quat
         samples, _ = self.netft.latest(self.pipeline.config.average_samples)
         wrench = self.pipeline.wrench(samples, quat) if len(samples) else np.full(6, np.nan)
         obs = np.empty(OBSERVATION_SIZE)
