@@ -232,7 +232,7 @@ def test_netft_client_counts_gaps_reordering_faults_and_malformed(tmp_path: Path
         assert (stats.gaps, stats.missed, stats.late, stats.faults) == (1, 2, 1, 1)
         assert stats.last_status == STATUS_SATURATION
         samples, _ = client.latest(10)
-        assert len(samples) == 5  # the faulty record is not a sample
+        assert len(samples) == 6  # the faulty record is a sample too: it must not vanish from an average
         np.testing.assert_allclose(samples[:, 2], 2.0)
         client.set_software_bias()
         assert parse_request(box.recvfrom(64)[0])[0] == CMD_SET_SOFTWARE_BIAS

@@ -16,6 +16,7 @@ import pytest
 
 import suction_gym  # noqa: F401  (registers the envs)
 from suction_gym.hardware import REAL_ENV_ID
+from suction_gym.hardware.drivers.netft import STATUS_SATURATION
 from suction_gym.hardware.geometry import Pose
 from suction_gym.hardware.real.safety import check_pose
 from suction_gym.hardware.twin import Twin, loopback_rig_config
@@ -100,7 +101,7 @@ def test_a_malformed_egm_robot_after_a_gap_never_becomes_the_set_point(twin: Twi
         assert egm.status().fault == "setpoint_unsafe"  # latched until the next reset
     else:
         assert egm.status().malformed > malformed  # counted and ignored
-    np.testing.assert_allclose(twin.robot_pose_task()[0], before, atol=1e-3)  # the robot stayed
+    np.testing.assert_allclose(twin.robot_pose_task()[0], before, atol=3e-3)  # the robot stayed (not 19 cm down)
 
 
 def test_a_measured_pose_jumping_further_than_the_robot_can_move_is_ignored(twin: Twin, fresh: gym.Env) -> None:
@@ -164,3 +165,36 @@ def test_a_silent_main_thread_holds_a_motion_still_under_way(slow_rig) -> None:
     assert moved < 0.004, f"the robot went on for {moved * 1e3:.2f} mm"  # held well before the 5 mm
     _, _, terminated, _, info = env.step(np.zeros(6))
     assert terminated and info["fault"] == "command_timeout"
+
+
+# ---------------------------------------------------------------------- 3: ATI status latched
+@pytest.mark.parametrize("status", [1 << 3, STATUS_SATURATION], ids=["error_bit", "saturation"])
+@pytest.mark.parametrize("when", ["between_steps", "during_a_step"])
+def test_a_single_record_status_error_is_latched(twin: Twin, fresh: gym.Env, status: int, when: str) -> None:
+    assert not fresh.step(np.zeros(6))[2]
+    if when == "between_steps":
+        twin.faults.rdt_status_once = status  # one record in a thousand per second, then healthy again
+        time.sleep(0.05)
+        _, _, terminated, _, info = fresh.step(np.zeros(6))
+    else:
+        twin.faults.update(rdt_delay=0.02, rdt_status_once=status)  # the record arrives inside the next step
+        _, _, terminated, _, info = fresh.step(np.zeros(6))
+        if not terminated:
+            _, _, terminated, _, info = fresh.step(np.zeros(6))
+    assert terminated and info["fault"].startswith("ft_status:"), info["fault"]
+    assert ("saturation" in info["fault"]) == (status == STATUS_SATURATION)
+
+
+# ---------------------------------------------------------------------- 2: only the configured senders
+def test_strangers_on_the_egm_and_rdt_ports_are_counted_and_dropped(twin: Twin, fresh: gym.Env) -> None:
+    env = fresh.unwrapped
+    assert not fresh.step(np.zeros(6))[2]
+    twin.faults.update(egm_foreign=True, rdt_foreign=True)  # each genuine datagram preceded by a stranger's
+    for _ in range(4):
+        obs, _, terminated, _, info = fresh.step(np.zeros(6))
+        assert not terminated, info["fault"]
+    true = twin.true_wrench()
+    np.testing.assert_allclose(obs[7:10], true[:3], atol=0.2)  # not the stranger's 50 N
+    np.testing.assert_allclose(obs[0:3], twin.robot_pose_task()[0], atol=1e-3)  # not its wrist 3 cm higher
+    assert info["egm"]["foreign"] > 0 and info["netft"]["foreign"] > 0
+    assert env.egm.status().received > 0

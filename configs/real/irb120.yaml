@@ -19,13 +19,15 @@ log_dir: outputs/real_logs
 egm_from_task: [0.40, 0.0, 0.05, 1.0, 0.0, 0.0, 0.0]   # calibrate: task frame in EGM's frame
 
 egm:
-  host: 0.0.0.0
+  host: 192.168.125.2             # this PC's address on the controller's network (not 0.0.0.0)
   port: 6510
+  controller_host: 192.168.125.1  # EgmRobot accepted from the controller only
   realtime_priority: 10
 
 netft:
   host: 192.168.1.1
   rdt_port: 49152
+  local_host: 192.168.1.2         # this PC's address on the F/T box's network
   http_port: 80                   # counts per unit from /netftapi2.xml
 
 rws:

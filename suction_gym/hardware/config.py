@@ -36,6 +36,7 @@ class NetFTConfig:
 
     host: str = "192.168.1.1"
     rdt_port: int = RDT_PORT
+    local_host: str = "0.0.0.0"  # the interface to receive RDT on (the box answers to the requester's address)
     http_port: int = 80
     counts_per_force: float | None = None  # None: read /netftapi2.xml
     counts_per_torque: float | None = None
@@ -97,12 +98,15 @@ class TwinFaultConfig:
     egm_missing: str = ""  # a bad copy of each EgmRobot first, without these fields (e.g. "feedBack.cartesian.pos.z")
     egm_jump: tuple[float, ...] = (0.0, 0.0, 0.0)  # a bad copy first, its feedback position moved this far (m, EGM)
     egm_bad_then_genuine: bool = True  # each bad copy followed by the genuine EgmRobot (same seqno)
+    egm_foreign: bool = False  # a stranger on this host sends each EgmRobot first, the wrist 3 cm higher
     rdt_loss: float = 0.0
     rdt_reorder: float = 0.0
     rdt_delay: float = 0.0
     rdt_silence: bool = False
     rdt_garbage: float = 0.0
     rdt_status: int = 0  # OR-ed into every record's status word
+    rdt_status_once: int = 0  # OR-ed into the next record's status word only (once per change of the faults)
+    rdt_foreign: bool = False  # a stranger on this host sends each record first, 50 N more along the sensor's z
     rws_auth_failure: bool = False  # every RWS call gets 401
     rws_delay: float = 0.0  # s before every RWS answer
     wrench_offset: tuple[float, ...] = (0.0,) * 6  # added to the true wrench (tool frame), e.g. to trip limits

@@ -69,7 +69,11 @@ class EgmConfig:
 
     Attributes:
         host, port: local address the controller sends to (its UDPUC device's remote
-            address); port 0 picks a free one (tests).
+            address); port 0 picks a free one (tests). Bind to the interface on the
+            robot's network, not 0.0.0.0.
+        controller_host: the only address EgmRobot is accepted from; its port is pinned by
+            the first datagram of a session (after a silence of ``resync_after`` a new
+            session may pin a new one). Datagrams from anyone else are counted and dropped.
         realtime_priority: SCHED_FIFO priority of the worker (1-99); None: normal.
         resync_after: s of silence after which the set-point restarts from the measured pose.
         max_feedback_speed, max_feedback_angular_speed: how fast (m/s, rad/s) the measured
@@ -81,6 +85,7 @@ class EgmConfig:
 
     host: str = "0.0.0.0"
     port: int = 6510
+    controller_host: str = "127.0.0.1"
     realtime_priority: int | None = 10
     resync_after: float = 0.1
     max_feedback_speed: float = 0.5
@@ -249,8 +254,8 @@ class _St:
     CMD_P, CMD_Q = slice(22, 25), slice(25, 29)
     RX_COUNT, TX_COUNT, MALFORMED, MISSED, LATE = 29, 30, 31, 32, 33
     FAULT, PROC, PROC_MAX, MOTION_ID, PROGRESS, INITIALIZED = 34, 35, 36, 37, 38, 39
-    T_FIRST, LIMITED, RESYNCS, CLEAR_ID, T_ALIVE, HAS_PLANNED, FT_STATUS = 40, 41, 42, 43, 44, 45, 46
-    SIZE = 47
+    T_FIRST, LIMITED, RESYNCS, CLEAR_ID, T_ALIVE, HAS_PLANNED, FT_STATUS, FOREIGN = 40, 41, 42, 43, 44, 45, 46, 47
+    SIZE = 48
 
 
 #: worker fault codes
@@ -342,6 +347,12 @@ def _worker_loop(config: EgmConfig, safety: CycleLimits, task_from_egm: Pose, so
     last_alive_check = time.monotonic()
     last_cmd = _seq_read(cmd_block)
     last_ft = _seq_read(ft_block)
+    try:
+        controller_host = socket.gethostbyname(config.controller_host)
+    except OSError:
+        controller_host = config.controller_host
+    controller: tuple[str, int] | None = None  # the pinned sender
+    foreign = 0
     ft_faults_cleared = last_ft[_Ft.FAULT_RECORDS]  # faulty F/T records seen before the last clear
     ft_status = 0
     was_limited = False
@@ -372,6 +383,14 @@ def _worker_loop(config: EgmConfig, safety: CycleLimits, task_from_egm: Pose, so
                 continue
         t0 = time.perf_counter()
         data = bytes(view[:n])
+        sender = (address[0], address[1])
+        if sender[0] != controller_host or (controller is not None and sender != controller
+                                            and now - last_rx <= config.resync_after):
+            log.write(EGM, RX, data, now)
+            foreign += 1
+            st[_St.FOREIGN + o] = foreign
+            _seq_write(status_block, st)
+            continue
         try:
             seqno, tm, fb_p, fb_q, planned, motor, mci, rapid, convergence = _decode_robot_fast(data)
         except MalformedDatagram:
@@ -400,6 +419,7 @@ def _worker_loop(config: EgmConfig, safety: CycleLimits, task_from_egm: Pose, so
                 _seq_write(status_block, st)
                 continue
         fb_last = (fb_p, fb_q)
+        controller = sender
         last_seqno = seqno
         rx += 1
         cmd = last_cmd = _seq_read(cmd_block, last_cmd, tries=8)
@@ -465,7 +485,7 @@ def _worker_loop(config: EgmConfig, safety: CycleLimits, task_from_egm: Pose, so
             out_seq += 1
             reply = encode_sensor(out_seq, tm, cmd_p, cmd_q)
             try:
-                sock.sendto(reply, address)
+                sock.sendto(reply, controller)
                 tx += 1
             except OSError:
                 pass
@@ -539,6 +559,7 @@ class EgmStatus:
     worker_age: float  # s since the worker last showed it is alive
     cleared: int  # the last fault clear the worker applied (see :meth:`EgmClient.clear_fault`)
     ft_status: int  # the F/T status word behind an ``ft_status`` fault
+    foreign: int  # datagrams from anyone but the controller, dropped
 
     @property
     def running(self) -> bool:
@@ -547,7 +568,8 @@ class EgmStatus:
 
     def counters(self) -> dict[str, int]:
         return {"received": self.received, "sent": self.sent, "malformed": self.malformed, "missed": self.missed,
-                "late": self.late, "rate_limited": self.rate_limited, "resyncs": self.resyncs}
+                "late": self.late, "rate_limited": self.rate_limited, "resyncs": self.resyncs,
+                "foreign": self.foreign}
 
 
 _CONTEXT: Any = None
@@ -744,7 +766,7 @@ class EgmClient:
             proc_time=v[_St.PROC], max_proc_time=v[_St.PROC_MAX], motion_id=int(v[_St.MOTION_ID]),
             progress=v[_St.PROGRESS], initialized=bool(v[_St.INITIALIZED]),
             worker_age=now - v[_St.T_ALIVE] if v[_St.T_ALIVE] else math.inf, cleared=int(v[_St.CLEAR_ID]),
-            ft_status=int(v[_St.FT_STATUS]),
+            ft_status=int(v[_St.FT_STATUS]), foreign=int(v[_St.FOREIGN]),
         )
 
     def wait(self, predicate: Any, timeout: float, poll: float = 0.002) -> EgmStatus | None:

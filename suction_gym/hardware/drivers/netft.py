@@ -11,8 +11,11 @@ every other set bit an error, so any non-zero status is a fault.
 :class:`NetFTClient` receives the stream on its own thread: malformed datagrams are
 counted and dropped, gaps in rdt_sequence are counted, late (reordered) and duplicate
 records are counted and dropped so that the newest record always wins, and the last
-``buffer_size`` healthy samples are kept, in SI units of the sensor frame, for the
-wrench pipeline to average.
+``buffer_size`` samples are kept, in SI units of the sensor frame, for the wrench
+pipeline to average. A faulty record's sample is kept too (a saturated gauge must not
+vanish from the average the wrench limits see) and counted in ``stats.faults``, which
+only grows: a reader compares it with the count it last saw, so no error between two
+reads is missed.
 """
 
 from __future__ import annotations
@@ -54,6 +57,14 @@ TORQUE_UNITS = {"n-m": 1.0, "nm": 1.0, "n-mm": 1e-3, "nmm": 1e-3, "lbf-in": 0.11
                 "ozf-in": 0.00706155181422604}
 FORCE_UNIT_CODES = {1: "lbf", 2: "N", 3: "klbf", 4: "kN", 5: "kgf", 6: "gf"}
 TORQUE_UNIT_CODES = {1: "lbf-in", 2: "lbf-ft", 3: "N-m", 4: "N-mm", 5: "kgf-cm", 6: "kN-m"}
+
+
+def _resolve(host: str) -> str:
+    """The IPv4 address of a host name (as a datagram's sender reads), the name itself if it does not resolve."""
+    try:
+        return socket.gethostbyname(host)
+    except OSError:
+        return host
 
 
 class NetFTError(RuntimeError):
@@ -202,13 +213,15 @@ class NetFTStats:
     late: int = 0  # reordered or duplicate records, dropped
     resyncs: int = 0  # sequence restarts followed (a box restart, a corrupted record)
     faults: int = 0  # records with a non-zero status
+    foreign: int = 0  # datagrams from anyone but the box, dropped
     last_status: int = 0
     last_fault_status: int = 0
     sent: dict[int, int] = field(default_factory=dict)  # commands sent, by code
 
     def as_dict(self) -> dict[str, int | dict[int, int]]:
         return {"received": self.received, "malformed": self.malformed, "missed": self.missed, "gaps": self.gaps,
-                "late": self.late, "resyncs": self.resyncs, "faults": self.faults, "last_status": self.last_status,
+                "late": self.late, "resyncs": self.resyncs, "faults": self.faults, "foreign": self.foreign,
+                "last_status": self.last_status,
                 "last_fault_status": self.last_fault_status, "sent": dict(self.sent)}
 
 
@@ -218,7 +231,7 @@ class NetFTClient:
     Args:
         host, port: the box's RDT address.
         calibration: counts -> SI conversion.
-        buffer_size: healthy samples kept for averaging.
+        buffer_size: samples kept for averaging.
         log: datagram log (every request sent and datagram received).
         local_host: address to bind (the box answers to the requester's address).
         on_record: optional callback ``(record, wrench_si, t)`` on the receive thread, for every
@@ -228,7 +241,7 @@ class NetFTClient:
     def __init__(self, host: str, port: int = RDT_PORT, calibration: NetFTCalibration | None = None,
                  buffer_size: int = 64, log: DatagramLog | None = None, local_host: str = "0.0.0.0",
                  on_record: Callable[[RdtRecord, NDArray[np.float64], float], None] | None = None) -> None:
-        self.address = (host, int(port))
+        self.address = (_resolve(host), int(port))
         self.calibration = calibration
         self.log = log or DatagramLog(None)
         self.on_record = on_record
@@ -239,7 +252,8 @@ class NetFTClient:
         self._lock = threading.Lock()
         self._buffer = np.zeros((max(1, int(buffer_size)), 6))
         self._times = np.zeros(len(self._buffer))
-        self._count = 0  # healthy samples ever stored
+        self._count = 0  # samples ever stored (faulty records' too: they must not vanish from an average)
+        self._healthy = 0  # healthy records ever received
         self._last_sequence: int | None = None
         self._last_time = -np.inf  # monotonic time of the last in-order record (healthy or not)
         self._last_healthy_time = -np.inf
@@ -293,7 +307,7 @@ class NetFTClient:
         view = memoryview(buffer)
         while not self._stop.is_set():
             try:
-                n, _ = self._sock.recvfrom_into(buffer)
+                n, sender = self._sock.recvfrom_into(buffer)
             except TimeoutError:
                 continue
             except OSError:
@@ -304,6 +318,9 @@ class NetFTClient:
             t = time.monotonic()
             data = bytes(view[:n])
             self.log.write(RDT, RX, data, t)
+            if sender[:2] != self.address:  # only the box's RDT port speaks for the box
+                self.stats.foreign += 1
+                continue
             self.handle_datagram(data, t)
 
     def handle_datagram(self, data: bytes, t: float) -> None:
@@ -332,14 +349,15 @@ class NetFTClient:
                 self.stats.received += 1
                 self.stats.last_status = record.status
                 wrench = calibration.to_si(record.counts) if calibration is not None else np.zeros(6)
+                slot = self._count % len(self._buffer)
+                self._buffer[slot] = wrench
+                self._times[slot] = t
+                self._count += 1
                 if record.status != 0:
                     self.stats.faults += 1
                     self.stats.last_fault_status = record.status
                 else:
-                    slot = self._count % len(self._buffer)
-                    self._buffer[slot] = wrench
-                    self._times[slot] = t
-                    self._count += 1
+                    self._healthy += 1
                     self._last_healthy_time = t
             if self.on_record is not None:
                 self.on_record(record, wrench, t)
@@ -347,7 +365,7 @@ class NetFTClient:
     # ------------------------------------------------------------------ reading
     @property
     def sample_count(self) -> int:
-        """Healthy samples stored so far."""
+        """Samples stored so far (every in-order record, faulty ones included)."""
         return self._count
 
     @property
@@ -368,7 +386,7 @@ class NetFTClient:
         return (time.monotonic() if now is None else now) - self._last_healthy_time
 
     def latest(self, n: int = 1, since: float | None = None) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """The newest ``n`` healthy samples (sensor frame, SI) and their times, oldest first.
+        """The newest ``n`` samples (sensor frame, SI) and their times, oldest first.
 
         ``since``: only samples received at or after that monotonic time.
         """
@@ -382,10 +400,10 @@ class NetFTClient:
         return samples, times
 
     def wait_samples(self, count: int, timeout: float) -> bool:
-        """Wait until ``count`` more healthy samples arrived; False on timeout."""
-        target = self._count + count
+        """Wait until ``count`` more healthy records arrived; False on timeout."""
+        target = self._healthy + count
         deadline = time.monotonic() + timeout
-        while self._count < target:
+        while self._healthy < target:
             if time.monotonic() > deadline:
                 return False
             time.sleep(0.001)

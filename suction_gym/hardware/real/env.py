@@ -159,7 +159,8 @@ class BlockTiltRealEnv(gym.Env):
         self._rdt_log = DatagramLog(folder / "rdt.bin" if folder else None)
         self.rws = RwsClient(rig.rws, self._rws_log)
         self.netft = NetFTClient(rig.netft.host, rig.netft.rdt_port, rig.netft.calibration(),
-                                 buffer_size=rig.netft.buffer_size, log=self._rdt_log)
+                                 buffer_size=rig.netft.buffer_size, log=self._rdt_log,
+                                 local_host=rig.netft.local_host)
         self.pipeline = WrenchPipeline(rig.wrench)
         self.egm = EgmClient(rig.egm, rig.safety, Pose.from_values(rig.egm_from_task),
                              log_path=folder / "egm.bin" if folder else None, dry_run=self.dry_run)
@@ -176,6 +177,7 @@ class BlockTiltRealEnv(gym.Env):
         self._watch_quat = np.asarray(self.task.initial_wrist_quat, dtype=np.float64).copy()  # for the F/T thread
         self._ft_records = 0
         self._ft_level = LEVEL_NONE
+        self._ft_faults_seen = 0  # faulty F/T records before this episode
         self.netft.on_record = self._on_ft_record
         self.shutdown_reason: str | None = None
         self._previous_sigint: Any = None
@@ -299,9 +301,9 @@ class BlockTiltRealEnv(gym.Env):
             return "motors_off"
         if st.mci_state != egm_pb.MCI_RUNNING:
             return "egm_not_running"
-        record = self.netft.last_record
-        if record is not None and record.status != 0:
-            return f"ft_status:{describe_status(record.status)}"
+        stats = self.netft.stats
+        if stats.faults > self._ft_faults_seen:  # any faulty record since the reset, not only the last one
+            return f"ft_status:{describe_status(stats.last_fault_status)}"
         if self.netft.healthy_age(now) > self.safety.ft_timeout:
             # this process may have been the late one (a GC pause, the scheduler): let the receive
             # thread drain what the kernel buffered before calling the stream dead
@@ -432,6 +434,7 @@ class BlockTiltRealEnv(gym.Env):
         # the faults of the last episode go; a new healthy record first, so that every record before it
         # (a faulty one still in flight included) was counted before the worker takes its baseline
         self.netft.wait_samples(1, self.rig.netft.start_timeout)
+        self._ft_faults_seen = self.netft.stats.faults
         clear = self.egm.clear_fault()
         if self.egm.wait(lambda s: s.cleared >= clear, self.episode_config.egm_start_timeout) is None:
             raise HardwareError(f"the EGM worker did not clear its fault {self.egm.status().fault!r} within "

@@ -10,6 +10,7 @@ by ``tm``).
 
 from __future__ import annotations
 
+import contextlib
 import select
 import socket
 import threading
@@ -60,6 +61,8 @@ class EgmController:
         self.sock.setblocking(False)
         enable_rx_timestamps(self.sock)  # latencies from the kernel's arrival times
         self.link = FaultyLink(self.sock, log, EGM, rng)
+        self.stranger = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)  # the egm_foreign fault's sender
+        self.stranger.bind((host, 0))
         self.latencies: deque[float] = deque(maxlen=200_000)
         self.sent = self.replies = self.malformed = self.late_replies = 0
         self.sensor_poses: deque[tuple[float, np.ndarray, np.ndarray]] = deque(maxlen=5000)  # EGM frame
@@ -71,6 +74,7 @@ class EgmController:
 
     def close(self) -> None:
         self.sock.close()
+        self.stranger.close()
 
     def run(self, stop: threading.Event) -> None:
         """The 4 ms loop, until ``stop``."""
@@ -100,6 +104,11 @@ class EgmController:
                 data = encode_robot(seqno, tm, fb.position, fb.quat, planned.position, planned.quat, motors, mci,
                                     egm_pb.RAPID_RUNNING, convergence=bool(np.allclose(robot_p, target_p, atol=1e-4)))
                 sent = time.time()
+                if faults.egm_foreign:
+                    higher = fb.position + np.array([0.0, 0.0, 0.03])
+                    with contextlib.suppress(OSError):
+                        self.stranger.sendto(encode_robot(seqno, tm, higher, fb.quat, planned.position, planned.quat,
+                                                          motors, mci, egm_pb.RAPID_RUNNING), self.client)
                 if faults.egm_missing or any(faults.egm_jump):
                     bad = data
                     if any(faults.egm_jump):

@@ -9,6 +9,7 @@ preset's noise, minus the box's software bias, in counts.
 
 from __future__ import annotations
 
+import contextlib
 import select
 import socket
 import threading
@@ -62,17 +63,21 @@ class NetFTBox:
         self.sock.setblocking(False)
         self.port = self.sock.getsockname()[1]
         self.link = FaultyLink(self.sock, log, RDT, rng)
+        self.stranger = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)  # the rdt_foreign fault's sender
+        self.stranger.bind((host, 0))
         self.client: tuple[str, int] | None = None
         self._remaining = 0
         self._rdt_sequence = 0
         self._ft_sequence = 0
         self._bias_counts = np.zeros(6, dtype=np.int64)
         self.streaming = False
+        self._once_done: object | None = None  # the faults whose rdt_status_once was sent
         self.sent = self.malformed = 0
         self.commands: list[int] = []
 
     def close(self) -> None:
         self.sock.close()
+        self.stranger.close()
 
     def sensor_wrench(self) -> np.ndarray:
         """The box's reading now (sensor frame, SI): raw wrench, offset and noise, before its bias."""
@@ -116,7 +121,15 @@ class NetFTBox:
                 self._ft_sequence += 1
                 faults = self.faults.current
                 if not faults.rdt_silence and self.client is not None:
-                    link.emit(self._record(faults.rdt_status), self.client, faults.rdt_loss, faults.rdt_reorder,
+                    if faults.rdt_foreign:
+                        heavier = RdtRecord(self._rdt_sequence + 1 & 0xFFFFFFFF, self._ft_sequence & 0xFFFFFFFF, 0,
+                                            (0, 0, int(50.0 / self.calibration.scale[2]), 0, 0, 0))
+                        with contextlib.suppress(OSError):
+                            self.stranger.sendto(heavier.pack(), self.client)
+                    status = faults.rdt_status
+                    if faults.rdt_status_once and self._once_done is not faults:
+                        status, self._once_done = status | faults.rdt_status_once, faults
+                    link.emit(self._record(status), self.client, faults.rdt_loss, faults.rdt_reorder,
                               faults.rdt_delay, faults.rdt_garbage)
                     self.sent += 1
                     if self._remaining > 0:
