@@ -429,7 +429,7 @@ class BlockTiltRealEnv(gym.Env):
             raise
 
     def _reset(self, bias: bool) -> tuple[NDArray[np.float64], dict[str, Any]]:
-        self.egm.watch(ft=False, wrench=False)  # until the F/T stream is (back) up
+        self.egm.watch(ft=False, wrench=False)  # the reset runs its own checks; the worker's come on at its end
         self._connect()
         # the faults of the last episode go; a new healthy record first, so that every record before it
         # (a faulty one still in flight included) was counted before the worker takes its baseline
@@ -451,7 +451,6 @@ class BlockTiltRealEnv(gym.Env):
                     and (not ep.use_vacuum or self.dry_run or self.rws.vacuum()))
         fault = None
         self._wrench_checks = False  # reset motions with the cup free or sealing: watchdogs only
-        self._arm(wrench=False)
         try:
             if not at_start or (bias and ep.approach_height > 0):
                 self._vacuum(False)
@@ -472,7 +471,6 @@ class BlockTiltRealEnv(gym.Env):
                 self.bias()
             if fault is None:
                 self._wrench_checks = True
-                self._arm(wrench=True)
                 fault = self._settle(ep.settle_time)
         finally:
             self._wrench_checks = True
@@ -483,6 +481,7 @@ class BlockTiltRealEnv(gym.Env):
         st = self.egm.status()
         self._cmd_p, self._cmd_q = st.commanded_position, st.commanded_quat
         obs = self._observe(st)
+        self._arm(wrench=True)  # from here on the worker holds by itself, between steps too
         if hasattr(self.angle_estimator, "reset"):
             self.angle_estimator.reset()  # type: ignore[union-attr]
         self._estimate = self._estimate_angle(obs)
