@@ -17,7 +17,6 @@ egm_from_task: [0.35, -0.05, 0.12, 0.7071067811865476, 0.0, 0.0, 0.7071067811865
 egm:
   host: 127.0.0.1
   port: 6510                      # the controller's UDPUC remote port
-  controller_host: 127.0.0.1      # EgmRobot accepted from this address only
   realtime_priority: 10           # SCHED_FIFO for the EGM worker where allowed
 
 netft:
