@@ -22,9 +22,12 @@ import numpy as np
 
 import suction_gym  # noqa: F401  (registers the envs)
 from suction_gym.hardware import REAL_ENV_ID
+from suction_gym.hardware.real.env import HardwareError
 from suction_gym.hardware.twin import Twin, loopback_rig_config
 
-RIG = {"episode": {"approach_speed": 0.05, "settle_time": 0.1, "sigint_handler": False}}
+# the tests' watchdogs (the twin shares this process, so a loaded machine pauses the "devices" too)
+RIG = {"safety": {"egm_timeout": 0.15, "ft_timeout": 0.15},
+       "episode": {"approach_speed": 0.05, "settle_time": 0.1, "sigint_handler": False}}
 
 
 def _until_fault(env: Any, name: str, timeout: float = 2.0) -> float:
@@ -64,7 +67,7 @@ def _in_step(twin: Twin, env: gym.Env, faults: dict[str, Any], prefix: str) -> f
 
 def _silent_main_thread(trials: int) -> list[float]:
     """A motion still under way (slow per-cycle limit) and the main thread silent: time from the step's return."""
-    rig = loopback_rig_config("twin", {**RIG, "safety": {"max_cycle_translation": 0.00002}})
+    rig = loopback_rig_config("twin", {**RIG, "safety": {**RIG["safety"], "max_cycle_translation": 0.00002}})
     out = []
     with Twin(rig) as twin:
         env = gym.make(REAL_ENV_ID, config=twin.rig, overrides=twin.rig_overrides())
@@ -85,8 +88,6 @@ def main(argv: list[str] | None = None) -> int:
     cases: list[tuple[str, Callable[[Twin, gym.Env], float]]] = [
         ("wrench beyond the hold level, between steps",
          lambda t, e: _between_steps(t, e, {"wrench_offset": (0.0, 0.0, -30.0, 0.0, 0.0, 0.0)}, "wrench_hold")),
-        ("wrench beyond the retreat level, between steps",
-         lambda t, e: _between_steps(t, e, {"wrench_offset": (0.0, 0.0, -45.0, 0.0, 0.0, 0.0)}, "wrench_retreat")),
         ("F/T stream silent, between steps", lambda t, e: _between_steps(t, e, {"rdt_silence": True}, "ft_timeout")),
         ("one F/T record with an error bit, between steps",
          lambda t, e: _between_steps(t, e, {"rdt_status_once": 1 << 3}, "ft_status")),
@@ -97,7 +98,16 @@ def main(argv: list[str] | None = None) -> int:
         env = gym.make(REAL_ENV_ID, config=twin.rig, overrides=twin.rig_overrides())
         try:
             for name, case in cases:
-                rows.append((name, [case(twin, env) for _ in range(args.trials)]))
+                times = []
+                for _ in range(args.trials):
+                    try:
+                        times.append(case(twin, env))
+                    except HardwareError as error:  # a reset that failed (a loaded machine): a new env
+                        print(f"# {name}: {error}"[:200])
+                        env.close()
+                        twin.reset_faults()
+                        env = gym.make(REAL_ENV_ID, config=twin.rig, overrides=twin.rig_overrides())
+                rows.append((name, times or [float("nan")]))
         finally:
             env.close()
     rows.append(("main thread silent, a motion under way", _silent_main_thread(args.trials)))

@@ -240,7 +240,7 @@ class _Ft:
 
 
 #: what the worker watches (bits of the WATCH command)
-WATCH_FT, WATCH_WRENCH = 1, 2
+WATCH_FT, WATCH_WRENCH, WATCH_BEAT = 1, 2, 4
 #: wrench levels the env reports
 LEVEL_NONE, LEVEL_HOLD, LEVEL_RETREAT = 0, 1, 2
 
@@ -457,7 +457,8 @@ def _worker_loop(config: EgmConfig, safety: CycleLimits, task_from_egm: Pose, so
         if moving:
             duration = cmd[C.DURATION]
             progress = 1.0 if duration <= 0 else min(1.0, max(0.0, (now - cmd[C.T_START]) / duration))
-            if (progress < 1.0 or catching_up) and now - cmd[C.MAIN_BEAT] > safety.command_timeout:
+            if (watch & WATCH_BEAT and (progress < 1.0 or catching_up)
+                    and now - cmd[C.MAIN_BEAT] > safety.command_timeout):
                 fault = 3  # a motion still under way and the env's main thread silent: hold
             else:
                 s0, g0 = C.START_P.start, C.GOAL_P.start
@@ -715,9 +716,11 @@ class EgmClient:
         """Show the worker that the env's main thread is alive (a motion under way holds without it)."""
         self._write(MAIN_BEAT=time.monotonic())
 
-    def watch(self, ft: bool, wrench: bool) -> None:
-        """What the worker holds on by itself, every cycle: a stale or faulty F/T stream, the wrench levels."""
-        self._write(WATCH=(WATCH_FT if ft else 0) | (WATCH_WRENCH if wrench else 0))
+    def watch(self, ft: bool, wrench: bool, beat: bool | None = None) -> None:
+        """What the worker holds on by itself, every cycle: a stale or faulty F/T stream, the wrench levels,
+        and (``beat``, by default with ``ft``) a silent main thread while a motion is under way."""
+        beat = ft if beat is None else beat
+        self._write(WATCH=(WATCH_FT if ft else 0) | (WATCH_WRENCH if wrench else 0) | (WATCH_BEAT if beat else 0))
 
     def report_ft(self, healthy_time: float, fault_records: int, fault_status: int, level: int) -> None:
         """The F/T stream's state for the worker (from the thread that receives it).

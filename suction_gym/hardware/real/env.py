@@ -372,6 +372,7 @@ class BlockTiltRealEnv(gym.Env):
         self._cmd_p = goal
         deadline = time.monotonic() + duration + 0.1
         while time.monotonic() < deadline:
+            self.egm.beat()
             st = self.egm.status()
             if st.age > self.safety.egm_timeout or st.fault:
                 self.egm.hold()
