@@ -111,7 +111,7 @@ def main(argv: list[str] | None = None) -> int:
         finally:
             env.close()
     rows.append(("main thread silent, a motion under way", _silent_main_thread(args.trials)))
-    print("| hazard | trials | median ms | max ms |  (command_timeout, ft_timeout, egm_timeout of the twin preset)")
+    print("| hazard | trials | median ms | max ms |")
     print("|---|---|---|---|")
     for name, times in rows:
         ms = [1e3 * t for t in times]
