@@ -51,6 +51,11 @@ class CupConfig:
     angular_damping: float = 0.004  # N m s / rad on its hinges
     linear_armature: float = 0.05  # kg: stabilises the free lip, stiffens the seal weld
     angular_armature: float = 5e-5  # kg m^2
+    # rigid end to lip with the bellows solid (docs/cup_law.md, "Compression stop"), m: beyond it the
+    # rigid mount bears on the object through the collapsed rubber
+    solid_length: float = 0.005
+    stop_solref: tuple[float, ...] = (0.002, 1.0)  # the stop: as stiff as the 1 ms timestep allows,
+    stop_solimp: tuple[float, ...] = (0.99, 0.9999, 0.0002, 0.5, 2.0)  # and hard: 0.15 mm past it at 1 kN
 
 
 @dataclass(frozen=True)
@@ -65,13 +70,21 @@ class SealConfig:
 
 @dataclass(frozen=True)
 class PadConfig:
-    """The compliant foam pad that a perturbation may glue on the block's top.
+    """The compliant foam pad that a perturbation may glue on the block's top (``docs/simulation.md``).
 
-    The foam acts in series with the cup through the seal weld, whose time constant
-    it lengthens (MuJoCo's soft constraints: the longer, the softer).
+    A linear-elastic layer of thickness ``t`` (the ``pad_thickness`` perturbation) bonded
+    under the cup's lip, loaded over the lip's disc (radius ``r``, area ``A = pi r^2``,
+    ``I = pi r^4 / 4``): normal stiffness ``E A / t``, shear stiffness ``G A / t`` with
+    ``G = E / (2 (1 + nu))`` along x and y, bending stiffness ``E I / t`` about x and y;
+    torsion is left rigid (the paper's cup is 5-D). Thinner or stiffer foam is stiffer;
+    below ``min_thickness`` the layer counts as that thick. The joints carry a numerical
+    inertia (``omega dt = 0.5``) and ``damping_ratio`` of critical damping.
     """
 
-    solref: tuple[float, ...] = (0.02, 1.0)
+    modulus: float = 3.0e5  # Pa: a soft packaging foam (PU / PE foams: 0.1 to 1 MPa)
+    poisson: float = 0.3
+    damping_ratio: float = 1.0
+    min_thickness: float = 0.001  # m
 
 
 @dataclass(frozen=True)

@@ -73,9 +73,9 @@ def test_scene_place_without_engaging_leaves_the_block_flat_and_the_seal_off() -
     env = gym.make(ENV_ID, perturbation={"table_z_offset": 0.002})
     env.reset(seed=0)
     scene: Scene = env.unwrapped.scene
-    for _ in range(10):
-        env.step(np.array([0.0, 0.0, 0.0, 0.0, 0.5, 0.0]))
-    assert abs(scene.object_angle()) > np.deg2rad(3.0)  # moved off the flat pose
+    for _ in range(4):  # lift the light block by the sealed cup: it hangs off the table
+        env.step(np.array([0.0, 0.0, 0.4, 0.0, 0.0, 0.0]))
+    assert scene.edge_lift(scene.edge_points_world().tolist()) > 0.002
     wrist_before = scene.wrist_pose_task()[0]
     scene.place(wrist=False, engage=False)
     assert not scene.sealed() and abs(scene.object_angle()) < 1e-12

@@ -188,7 +188,10 @@ class BlockTiltEnv(MujocoEnv):
       ``contact_wrench`` (the same array), kept for this version only. The start became the
       rig's approach (``start``; the former start as ``start={"procedure": "instant"}``) and
       ``is_success`` also requires no slip beyond 2 mm and no lift beyond 1 mm
-      (``failure_reasons`` and the episode's extremes added to ``info``).
+      (``failure_reasons`` and the episode's extremes added to ``info``). The cup stops where
+      its bellows go solid (``CupConfig.solid_length``); the foam pad is a linear-elastic layer
+      whose compliance follows its thickness (``PadConfig``), built into environments given a
+      ``pad_thickness`` at construction.
     """
 
     metadata = {"render_modes": ["human", "rgb_array", "depth_array"], "render_fps": 20}
@@ -231,7 +234,9 @@ class BlockTiltEnv(MujocoEnv):
         effector_object = make_effector(self.task.effector, self.config, self.task,
                                         cup_law=self.cup_law if self.task.effector == "suction_cup" else None)
         #: the simulated truth: model, data, ids, effector, sensor and their accessors
-        self.scene = Scene(self.config, self.task, effector_object)
+        # the pad's compliant layer (5 joints) only where a pad may be glued on: its episodes cost more
+        compliant_pad = self._base_perturbation.pad_thickness > 0.0 or "pad_thickness" in self._ranges
+        self.scene = Scene(self.config, self.task, effector_object, compliant_pad=compliant_pad)
         control = self.config.control
         frame_skip = self.scene.frame_skip
         self.metadata = {**self.metadata, "render_fps": int(round(1.0 / (frame_skip * control.timestep)))}

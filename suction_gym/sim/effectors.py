@@ -193,6 +193,9 @@ class SuctionCup(Effector):
 
     def __init__(self, config: TaskConfig, task: Task, cup_law: CupLaw | None = None) -> None:
         super().__init__(config, task)
+        if not 0.0 < config.cup.solid_length < config.cup.neutral_length:
+            raise ConfigError(f"cup.solid_length must lie in (0, neutral_length = {config.cup.neutral_length} m), "
+                              f"got {config.cup.solid_length}")
         self.cup_law = cup_law or CupLaw.default()
         self.limits = ring_seal_limits(config.seal.vacuum_force, config.cup.lip_radius, config.seal.friction)
         self._seal_A = np.asarray(self.limits.A)
@@ -206,9 +209,14 @@ class SuctionCup(Effector):
         for name, kind, axis in zip(self.joints, [mujoco.mjtJoint.mjJNT_SLIDE] * 3 + [mujoco.mjtJoint.mjJNT_HINGE] * 3,
                                     ([1, 0, 0], [0, 1, 0], [0, 0, 1]) * 2, strict=True):
             is_slide = kind == mujoco.mjtJoint.mjJNT_SLIDE
-            lip.add_joint(name=name, type=kind, axis=list(axis),
-                          damping=cup.linear_damping if is_slide else cup.angular_damping,
-                          armature=cup.linear_armature if is_slide else cup.angular_armature)
+            joint = lip.add_joint(name=name, type=kind, axis=list(axis),
+                                  damping=cup.linear_damping if is_slide else cup.angular_damping,
+                                  armature=cup.linear_armature if is_slide else cup.angular_armature)
+            if name == "cup_sz":  # the compression stop: the bellows solid, the mount on the object
+                joint.limited = mujoco.mjtLimited.mjLIMITED_TRUE
+                joint.range = [-(cup.neutral_length - cup.solid_length), 1.0]
+                joint.solref_limit = list(cup.stop_solref)
+                joint.solimp_limit = list(cup.stop_solimp)
         lip.add_geom(name="lip", type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[cup.lip_radius, 0.0015, 0],
                      pos=[0, 0, -0.0015], mass=cup.lip_mass, rgba=[0.15, 0.45, 0.85, 1.0], contype=0, conaffinity=0)
         lip.add_geom(name="bellows", type=mujoco.mjtGeom.mjGEOM_CYLINDER,
@@ -244,11 +252,6 @@ class SuctionCup(Effector):
         model = self.scene.model
         model.tendon_stiffness[self.tendons] = self._nominal_stiffness * scale
         model.tendon_stiffnesspoly[self.tendons] = self._nominal_stiffnesspoly * scale
-
-    def set_pad(self, thickness: float) -> None:
-        # the foam in series with the cup: a softer seal weld (MuJoCo's soft constraints)
-        solref = self.config.pad.solref if thickness > 0.0 else self.config.seal.solref
-        self.scene.model.eq_solref[self.seal_eq] = solref
 
     def after_set_const(self) -> None:
         # mj_setConst re-derives the weld's relative pose from the current state: restore the engaged one

@@ -89,6 +89,16 @@ class SceneIds:
         )
 
 
+#: The compliant pad's joints at its top: shear x, y, normal z, bending about x, y (torsion rigid).
+PAD_JOINTS = (
+    ("pad_sx", mujoco.mjtJoint.mjJNT_SLIDE, [1, 0, 0]),
+    ("pad_sy", mujoco.mjtJoint.mjJNT_SLIDE, [0, 1, 0]),
+    ("pad_sz", mujoco.mjtJoint.mjJNT_SLIDE, [0, 0, 1]),
+    ("pad_ax", mujoco.mjtJoint.mjJNT_HINGE, [1, 0, 0]),
+    ("pad_ay", mujoco.mjtJoint.mjJNT_HINGE, [0, 1, 0]),
+)
+
+
 def _quat_from_matrix(rotation: np.ndarray) -> np.ndarray:
     quat = np.zeros(4)
     mujoco.mju_mat2Quat(quat, np.ascontiguousarray(rotation, dtype=np.float64).ravel())
@@ -101,6 +111,7 @@ def build_spec(
     effector: Effector,
     rig: bool = False,
     rig_point: tuple[float, float, float] = (0.0, 0.0, 0.0),
+    compliant_pad: bool = False,
 ) -> mujoco.MjSpec:
     """The scene's ``MjSpec`` for a preset and its nominal task (see the module docstring)."""
     spec = mujoco.MjSpec()
@@ -148,6 +159,11 @@ def build_spec(
     # the pad: fixed to the block at the cup's attachment point, its top (the seal
     # surface) at the body origin; a pad perturbation raises it and softens the seal weld
     pad = pad_parent.add_body(name="pad", pos=pad_pos, quat=pad_quat)
+    if compliant_pad and not rig:  # the foam layer's compliance (PadConfig), set per episode by the scene
+        for name, kind, axis in PAD_JOINTS:
+            pad.add_joint(name=name, type=kind, axis=axis)
+        pad.add_geom(name="pad_foam", type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[0.002, 0, 0], mass=0.001,
+                     rgba=[0.95, 0.85, 0.3, 0.0], contype=0, conaffinity=0)  # the moving foam's gram
     pad.add_geom(name="pad_geom", type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[config.cup.lip_radius * 1.15, 1e-4, 0],
                  pos=[0, 0, -1e-4], mass=0.0, rgba=[0.95, 0.85, 0.3, 1.0], contype=0, conaffinity=0)
 

@@ -23,7 +23,7 @@ from numpy.typing import NDArray
 from suction_gym.config import ConfigError
 from suction_gym.perturbations import PERTURBATION_SPECS, Perturbation
 from suction_gym.sim.effectors import Effector
-from suction_gym.sim.model_builder import SceneIds, build_spec
+from suction_gym.sim.model_builder import PAD_JOINTS, SceneIds, build_spec
 from suction_gym.sim.sensor import ForceTorqueSensor
 from suction_gym.tasks import StartConfig, Task, TaskConfig
 
@@ -51,12 +51,14 @@ class Scene:
         rig: bool = False,
         rig_point: tuple[float, float, float] = (0.0, 0.0, 0.0),
         seal_check_every: int | None = None,
+        compliant_pad: bool = False,
     ) -> None:
         self.config = config
         self.task = task
         self.effector = effector
         self.rig = rig
-        self.spec = build_spec(config, task, effector, rig=rig, rig_point=rig_point)
+        self.compliant_pad = compliant_pad and not rig
+        self.spec = build_spec(config, task, effector, rig=rig, rig_point=rig_point, compliant_pad=self.compliant_pad)
         self.model = self.spec.compile()
         self.data = mujoco.MjData(self.model)
         self.ids = SceneIds.from_model(self.model, effector, rig=rig)
@@ -68,6 +70,8 @@ class Scene:
         self._nominal_table_friction = m.geom_friction[ids.table_geom].copy()
         self._nominal_pad_pos = m.body_pos[ids.pad_body].copy()
         self._nominal_pad_size = m.geom_size[ids.pad_geom].copy()
+        self._pad_joints = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, name) for name, _, _ in PAD_JOINTS]
+        self._pad_joints = [j for j in self._pad_joints if j >= 0]
         if not rig:
             self._nominal_block_mass = float(m.body_mass[ids.block_body])
             self._nominal_block_inertia = m.body_inertia[ids.block_body].copy()
@@ -135,12 +139,34 @@ class Scene:
     def set_pad(self, thickness: float) -> None:
         """A foam pad of ``thickness`` m on the block's top: the seal surface rises (``pad_thickness``)."""
         m, ids = self.model, self.ids
+        if thickness > 0.0 and not self.compliant_pad:
+            raise ConfigError("perturbation pad_thickness: this environment was built without the pad's compliant "
+                              "layer; give pad_thickness in its perturbation= or randomize= (not only at a reset)")
         self.effector.set_pad(thickness)
+        if self.compliant_pad:
+            self._set_pad_compliance(thickness)
         m.body_pos[ids.pad_body] = self._nominal_pad_pos + np.array([0.0, 0.0, thickness])
         size = self._nominal_pad_size.copy()
         size[1] = max(thickness / 2.0, 1e-4)
         m.geom_size[ids.pad_geom] = size
         m.geom_pos[ids.pad_geom] = np.array([0.0, 0.0, -size[1]])
+
+    def _set_pad_compliance(self, thickness: float) -> None:
+        """The foam layer's joint springs for ``thickness`` (``PadConfig``: E A / t, G A / t, E I / t)."""
+        pad, m = self.config.pad, self.model
+        t = max(thickness, pad.min_thickness)
+        r = self.config.cup.lip_radius
+        area, inertia = math.pi * r * r, math.pi * r ** 4 / 4.0
+        shear = pad.modulus / (2.0 * (1.0 + pad.poisson))
+        stiffness = [shear * area / t, shear * area / t, pad.modulus * area / t,
+                     pad.modulus * inertia / t, pad.modulus * inertia / t]
+        dt = m.opt.timestep
+        for joint, k in zip(self._pad_joints, stiffness, strict=True):
+            armature = 4.0 * k * dt * dt  # omega dt = 0.5: stable at the timestep
+            dof = m.jnt_dofadr[joint]
+            m.jnt_stiffness[joint] = k
+            m.dof_armature[dof] = armature
+            m.dof_damping[dof] = 2.0 * pad.damping_ratio * math.sqrt(k * armature)
 
     def scale_block_mass(self, scale: float) -> None:
         """The block's mass and inertia times ``scale`` (``mass_scale``)."""
