@@ -16,10 +16,10 @@ from agents.experiments.paper import PAPER_CALIBRATION_ERRORS
 
 
 def _legend_below(fig: Any, axis: Any) -> None:
-    """One legend for a grid of panels, below them, where it covers no curve; then the layout."""
+    """One legend for a grid of panels, below them, where it covers no curve; then the layout (title above)."""
     handles, labels = axis.get_legend_handles_labels()
     fig.legend(handles, labels, loc="lower center", ncol=min(len(labels), 6), fontsize=8, frameon=False)
-    fig.tight_layout(rect=(0.0, 0.06, 1.0, 1.0))
+    fig.tight_layout(rect=(0.0, 0.06, 1.0, 0.95))  # room for the legend below and the title above
 
 
 def baseline_figures(out: Path, episodes: dict[str, list[dict[str, Any]]],
