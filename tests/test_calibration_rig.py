@@ -54,8 +54,11 @@ def test_wrist_pose_puts_the_rigid_end_at_the_commanded_displacement(rig: Calibr
     np.testing.assert_allclose(np.concatenate([p, r]), X, atol=1e-12)
 
 
-def test_converted_reading_matches_the_lip_wrench(rig: CalibrationRig) -> None:
+def test_converted_reading_matches_the_lip_wrench() -> None:
     """f_c = R f, tau_c = R tau + p x (R f) on the negated reading gives the seal's wrench."""
+    # moves of 0.2 s: a 14 degree bend in the default 60 ms loads the lip with ~30 N·mm of
+    # joint damping, which breaks the seal on the way (docs/cup_law.md)
+    rig = CalibrationRig("light", config=RigConfig(move_time=0.2))
     rig.engage()
     for X in ([0.002, -0.001, -0.008, 0.2, -0.1, 0.01], [0.0, 0.0, -0.014, 0.0, 0.0, 0.0],
               [-0.0015, 0.002, -0.0095, -0.1, 0.25, 0.0]):

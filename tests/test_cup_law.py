@@ -15,12 +15,20 @@ from scipy.spatial.transform import Rotation
 from suction_gym.calibration.real_data import default_real_data_path, load_real_calibration
 from suction_gym.mechanics.cup_kinematics import CUP_NEUTRAL_LENGTH, joints_to_displacement
 from suction_gym.sim.cup_law import DEFAULT_PARAMS_PATH, CupLaw, holdout_split, nrmse
+from suction_gym.sim.cup_law_rig import AXES, RigBias, find_sessions
 
 MM = 1e-3
 JOINTS = ("cup_sx", "cup_sy", "cup_sz", "cup_ax", "cup_ay", "cup_az")
-#: Stated bounds on the real data's 20 % hold-out (seed 0): per-axis NRMSE and mean.
-HOLDOUT_BOUNDS = {"Fx": 0.45, "Fy": 0.40, "Fz": 0.22, "Tx": 0.88, "Ty": 0.97, "Tz": 0.60}
-HOLDOUT_MEAN_BOUND = 0.56
+#: Stated bounds on the real data's 20 % hold-out (seed 0), per-axis NRMSE, against the
+#: measured forces (as before the rig's share was separated: forces no worse).
+RAW_FORCE_BOUNDS = {"Fx": 0.45, "Fy": 0.40, "Fz": 0.22}
+#: Stated bounds against the wrenches less the rig's share (docs/cup_law.md): per-axis
+#: NRMSE, their mean, and the torques' RMSE in N·mm. The hold-outs reach Tx 0.46/0.48,
+#: Ty 0.55/0.60, 3.1–3.8 N·mm (random / compression levels); the law without rig terms
+#: was at 9.6 and 16.9 N·mm.
+BIAS_REMOVED_BOUNDS = {"Fx": 0.42, "Fy": 0.38, "Fz": 0.20, "Tx": 0.50, "Ty": 0.62, "Tz": 0.40}
+BIAS_REMOVED_MEAN_BOUND = 0.42
+TORQUE_RMSE_BOUND = 4.0  # N·mm, Tx and Ty
 
 
 @pytest.fixture(scope="module")
@@ -219,34 +227,64 @@ requires_data = pytest.mark.skipif(
 )
 
 
-@requires_data
-def test_reproduces_the_real_data(law: CupLaw) -> None:
+def _real_data_and_rig(law: CupLaw) -> tuple[np.ndarray, np.ndarray, RigBias]:
     path = default_real_data_path()
     assert law.metadata["data_sha256"] == hashlib.sha256(path.read_bytes()).hexdigest()
     X, W = load_real_calibration(path)
+    rig = RigBias.from_dict(law.metadata["rig"])
+    # the law was fitted with the sessions that the file's sample order shows
+    starts = (0, *(int(i) for i in np.flatnonzero(np.diff(find_sessions(X))) + 1))
+    assert rig.session_starts == starts
+    return X, W, rig
+
+
+@requires_data
+def test_reproduces_the_real_data(law: CupLaw) -> None:
+    """Forces against the measured data; everything against the data less the rig's share."""
+    X, W, rig = _real_data_and_rig(law)
     _, test = holdout_split(len(X), 0.2, 0)
-    errors = dict(zip(HOLDOUT_BOUNDS, nrmse(law.contact_wrench(X[test]), W[test]), strict=True))
-    for axis, bound in HOLDOUT_BOUNDS.items():
-        assert errors[axis] < bound, f"{axis}: NRMSE {errors[axis]:.3f} >= {bound}"
-    assert np.mean(list(errors.values())) < HOLDOUT_MEAN_BOUND
-    # the honest figure, fitted on 80 % and tested on 20 %, as committed by the fit script
-    holdout = law.metadata["holdout"]
-    assert holdout["nrmse_law_mean"] < HOLDOUT_MEAN_BOUND
-    assert holdout["nrmse_law_mean"] < holdout["nrmse_global_affine_mean"] - 0.08
+    predicted = law.contact_wrench(X[test])
+    raw = dict(zip(AXES, nrmse(predicted, W[test]), strict=True))
+    for axis, bound in RAW_FORCE_BOUNDS.items():
+        assert raw[axis] < bound, f"{axis}: NRMSE {raw[axis]:.3f} >= {bound} against the measured wrenches"
+    cup = rig.remove(W)[test]
+    removed = dict(zip(AXES, nrmse(predicted, cup), strict=True))
+    for axis, bound in BIAS_REMOVED_BOUNDS.items():
+        assert removed[axis] < bound, f"{axis}: NRMSE {removed[axis]:.3f} >= {bound} with the rig's share removed"
+    assert np.mean(list(removed.values())) < BIAS_REMOVED_MEAN_BOUND
+    # the honest figures, fitted on the training part and scored on the rest, as the fit recorded them
+    for split in ("holdout", "holdout_levels"):
+        record = law.metadata[split]
+        scores, rmse = record["nrmse_bias_removed"], record["rmse_bias_removed"]["tendon law"]
+        for axis, bound in BIAS_REMOVED_BOUNDS.items():
+            assert scores["tendon law"][axis] < bound, f"{split} {axis}: {scores['tendon law'][axis]} >= {bound}"
+        assert rmse["Tx"] < TORQUE_RMSE_BOUND and rmse["Ty"] < TORQUE_RMSE_BOUND
+        law_mean = np.mean(list(scores["tendon law"].values()))
+        assert law_mean < np.mean(list(scores["global affine"].values())) - 0.1
+        for axis in ("Fx", "Fy", "Fz"):
+            assert record["nrmse_raw"]["tendon law"][axis] < RAW_FORCE_BOUNDS[axis]
 
 
 @requires_data
 @pytest.mark.slow
-def test_fit_script_holdout() -> None:
-    """Refit on 80 % with the fit's procedure and score the untouched 20 %."""
+def test_fit_holdout() -> None:
+    """Refit law and rig on 80 % with the fit's procedure and score the untouched 20 %."""
     from suction_gym.mechanics.cup_kinematics import displacement_to_joints, joint_forces_from_wrench
-    from suction_gym.sim import cup_law_fit as module
+    from suction_gym.sim import cup_law_fit
 
     X, W = load_real_calibration(default_real_data_path())
     q = displacement_to_joints(X)
-    torsion, _, _ = module.estimate_torsion(q, joint_forces_from_wrench(q, W))
+    session = find_sessions(X)
+    torsion, _, _ = cup_law_fit.estimate_torsion(q, joint_forces_from_wrench(q, W), session)
     train, test = holdout_split(len(X), 0.2, 0)
-    fitted = module.to_cup_law(module.fit_law(q[train], W[train], torsion, budget=28), {})
-    errors = nrmse(fitted.contact_wrench(X[test]), W[test])
-    assert errors.mean() < HOLDOUT_MEAN_BOUND
+    scale = cup_law_fit.bias_free_scale(X[train], W[train], session[train])
+    fit = cup_law_fit.fit_law(q[train], W[train], torsion, budget=28, session=session[train], scale=scale)
+    fitted = cup_law_fit.to_cup_law(fit, {})
+    cup = RigBias.from_sessions(session, fit.offsets, fit.lever).remove(W)
+    errors = dict(zip(AXES, nrmse(fitted.contact_wrench(X[test]), cup[test]), strict=True))
+    for axis, bound in BIAS_REMOVED_BOUNDS.items():
+        assert errors[axis] < bound, f"{axis}: NRMSE {errors[axis]:.3f} >= {bound}"
+    raw = dict(zip(AXES, nrmse(fitted.contact_wrench(X[test]), W[test]), strict=True))
+    for axis, bound in RAW_FORCE_BOUNDS.items():
+        assert raw[axis] < bound
     assert len(fitted.all_tendons) <= 40

@@ -172,11 +172,19 @@ def test_seal_holds_the_light_block_when_lifted() -> None:
     assert u.data.xpos[u.ids.block_body][2] - u.task.block_size[2] / 2 > 0.015
 
 
-@pytest.mark.parametrize("finger_offset", [0.012, 0.0])
+@pytest.mark.parametrize("finger_offset", [0.012, 0.008])
 def test_seal_breaks_when_the_heavy_block_is_lifted(finger_offset: float) -> None:
     u, info = _lift("heavy", finger_offset)
     assert not info["sealed"]
     assert info["seal_margin"] == -np.inf
+
+
+def test_a_centred_heavy_block_hangs_near_the_pull_limit() -> None:
+    """Lifted at its centre the 0.978 kg block (9.6 N) hangs from the 12 N vacuum, with little margin."""
+    u, info = _lift("heavy", 0.0)
+    assert info["sealed"] and info["failure"] == "block_lifted"
+    assert 0.0 < info["seal_margin"] < 0.25
+    assert u.data.xpos[u.ids.block_body][2] - u.task.block_size[2] / 2 > 0.01
 
 
 def test_with_the_seal_broken_the_block_is_free() -> None:

@@ -1,11 +1,14 @@
 """Fit the simulated cup's force-deformation law to the real data (:mod:`suction_gym.sim.cup_law_fit`).
 
-Prints the per-axis hold-out table (train 80 %, test 20 %, fixed seed) beside one
-global affine fit, refits on all data and writes the law's JSON to ``--output``
+Prints the hold-out tables (a random 20 % and every third compression level held out;
+against the measured wrenches and against them less the calibration rig's share) beside
+a global affine fit and a local k-NN fit, the rig's session offsets and torque lever,
+refits on all data and writes the law's JSON to ``--output``
 (default ``outputs/cup_law/cup_law_params.json``); ``--ship`` replaces the law the
 package ships (``suction_gym/sim/cup_law_params.json``) instead.
 
-    python scripts/fit_cup_law.py [--data PATH] [--output PATH | --ship] [--budget 28] [--dry-run]
+    python scripts/fit_cup_law.py [--data PATH] [--output PATH | --ship] [--budget 28] [--compare-previous]
+                                  [--dry-run]
 """
 
 from __future__ import annotations
@@ -17,25 +20,12 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-import numpy as np
-from numpy.typing import NDArray
-
 from suction_gym.calibration.real_data import default_real_data_path, load_real_calibration, real_data_missing_message
 from suction_gym.cli import UsageError, run
 from suction_gym.sim.cup_law import DEFAULT_PARAMS_PATH, JOINT_ORDER
-from suction_gym.sim.cup_law_fit import AXES, UNITS, fit_cup_law
+from suction_gym.sim.cup_law_fit import AXES, fit_cup_law
 
 DEFAULT_OUTPUT = Path("outputs/cup_law/cup_law_params.json")
-
-
-def _table(rows: dict[str, NDArray[np.float64]], rmse: NDArray[np.float64]) -> str:
-    head = f"{'axis':<6}" + "".join(f"{name:>22}" for name in rows) + f"{'law RMSE':>16}"
-    lines = [head]
-    for i, axis in enumerate(AXES):
-        line = f"{axis:<6}" + "".join(f"{values[i]:>22.3f}" for values in rows.values())
-        lines.append(line + f"{rmse[i]:>11.3f} {UNITS[i]:<4}")
-    lines.append(f"{'mean':<6}" + "".join(f"{values.mean():>22.3f}" for values in rows.values()))
-    return "\n".join(lines)
 
 
 def parser() -> argparse.ArgumentParser:
@@ -49,6 +39,8 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--budget", type=int, default=28, help="maximum number of dead-band tendons")
     p.add_argument("--seed", type=int, default=0, help="seed of the random hold-out")
     p.add_argument("--holdout", type=float, default=0.2, help="hold-out fraction")
+    p.add_argument("--compare-previous", action="store_true",
+                   help="also score the previous procedure (no rig terms, the previous basis)")
     p.add_argument("--dry-run", action="store_true", help="print the tables, write nothing")
     return p
 
@@ -72,19 +64,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         "data_file": Path(path).name,
         "data_sha256": hashlib.sha256(Path(path).read_bytes()).hexdigest(),
     }
-    report = fit_cup_law(X, W, args.budget, args.holdout, args.seed, record)
+    report = fit_cup_law(X, W, args.budget, args.holdout, args.seed, record, args.compare_previous)
     torsion, torsion_se, torsion_n = report.torsion
-    print(f"{report.samples} samples from {path}")
-    print(f"torsion from {torsion_n} near-straight twisted samples: {torsion:.4f} ± {torsion_se:.4f} N·m/rad")
+    print(f"{report.samples} samples from {path}, {report.rig.sessions} sessions")
+    print(f"torsion from {torsion_n} near-straight twisted samples (one intercept per session): "
+          f"{torsion:.4f} ± {torsion_se:.4f} N·m/rad")
+    print(report.tables())
     print(
-        f"\nhold-out ({report.holdout_test} test / {report.holdout_train} train, seed {args.seed}), "
-        f"NRMSE = RMSE / test std; {report.holdout_tendons} tendons"
-    )
-    print(_table(report.holdout_nrmse, report.holdout_rmse))
-    print(
-        f"\nrefit on all {report.samples} samples: {len(report.law.all_tendons)} tendons, NRMSE "
-        + " ".join(f"{a} {v:.3f}" for a, v in zip(AXES, report.all_data_nrmse, strict=True))
-        + f", mean {report.all_data_nrmse.mean():.3f}"
+        f"\nrefit on all {report.samples} samples: {len(report.law.all_tendons)} tendons, NRMSE with the rig's "
+        "share removed " + " ".join(f"{a} {v:.3f}" for a, v in zip(AXES, report.all_data_nrmse, strict=True))
     )
     print("max local stiffness along each joint over the data (N/m for slides, N·m/rad for hinges):")
     print("  " + "  ".join(f"{j} {v:.4g}" for j, v in zip(JOINT_ORDER, report.max_local_stiffness, strict=True)))

@@ -1,7 +1,9 @@
 """Fit the simulated cup's force–deformation law (fixed-tendon springs) to the real data.
 
 For every real sample the displacement X gives joint positions ``q`` and the measured
-wrench ``W`` (cup on object, contact frame). The law is
+wrench ``W`` (cup on object, contact frame). The measured wrench is the cup's plus the
+rig's (:mod:`suction_gym.sim.cup_law_rig`: an F/T offset per recording session and a
+torque-reference lever), and the law is
 
     qfrc_passive(q) = sum_j k_j (f_j(q) - f_j(0)) - K q - k_t az e_az,
 
@@ -9,25 +11,29 @@ wrench ``W`` (cup on object, contact frame). The law is
 the cup along z and at rim points, see ``_basis``), ``K`` a symmetric PSD linear part
 and ``k_t`` the torsion spring. Subtracting ``f_j(0)`` makes ``q = 0`` (the data's
 neutral, pz = -8.9 mm) the rest point; the constant it removes is carried by the
-rest lengths of the linear tendons. The stiffnesses enter linearly, so the fit is a
-convex least squares (``k_j >= 0``, ``K`` PSD) in wrench space,
-``W_law = J(q)^-T qfrc_passive(q)``, each axis scaled by its standard deviation,
-with a small ridge; a pruning loop keeps at most ``budget`` dead-band tendons.
+rest lengths of the linear tendons. The stiffnesses and the rig's parameters enter
+linearly, so the fit is one convex least squares (``k_j >= 0``, ``K`` PSD, rig terms
+free) in wrench space, ``W = J(q)^-T qfrc_passive(q) + rig``, each axis scaled by its
+standard deviation once the neutral checks' session offsets are removed, with a small
+ridge; a pruning loop keeps at most ``budget`` dead-band tendons.
 
-:func:`fit_cup_law` scores the procedure on a hold-out (train 80 %, test 20 %, fixed
-seed) beside one global affine fit, refits on all data and returns the law with its
-record; the command line (``python scripts/fit_cup_law.py``,
-:mod:`suction_gym.cli.fit_cup_law`) prints the tables and writes the law's JSON.
+:func:`fit_cup_law` scores the procedure on two hold-outs (a random 20 % and every
+third compression level) before and after removing the rig's share, beside one global
+affine fit, a local k-NN fit and (optionally) the previous procedure without rig
+terms, refits on all data and returns the law with its record; the command line
+(``python scripts/fit_cup_law.py``, :mod:`suction_gym.cli.fit_cup_law`) prints the
+tables and writes the law's JSON.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import cvxpy as cp
 import numpy as np
 from numpy.typing import NDArray
+from scipy.spatial import cKDTree
 
 from suction_gym.mechanics.cup_kinematics import (
     CUP_NEUTRAL_LENGTH,
@@ -42,6 +48,7 @@ from suction_gym.sim.cup_law import (
     holdout_split,
     nrmse,
 )
+from suction_gym.sim.cup_law_rig import RigBias, find_sessions, level_split, neutral_checks
 
 AXES = ("Fx", "Fy", "Fz", "Tx", "Ty", "Tz")
 UNITS = ("N", "N", "N", "N·mm", "N·mm", "N·mm")
@@ -59,6 +66,17 @@ LINEAR_FLOOR = np.array([5.0, 5.0, 5.0, 1e-3, 1e-3, 1e-3])
 STIFFNESS_CAP = np.array([2e4, 2e4, 2e4, 2.0, 2.0, 2.0])
 #: Rim directions: unit vectors in the lip plane (x, y, -x, -y).
 RIM_DIRECTIONS = ((1.0, 0.0), (0.0, 1.0), (-1.0, 0.0), (0.0, -1.0))
+#: (lateral share alpha, radius r) of the rim springs engaged in compression and in extension.
+RIM_COMPRESSION_SHAPES = (
+    (1.0, 0.0), (0.0, 12 * MM), (1.0, 12 * MM), (0.5, 12 * MM), (1.0, 6 * MM),
+    (1.0, 3 * MM), (1.0, 9 * MM), (2.0, 12 * MM), (0.0, 6 * MM),
+)
+RIM_EXTENSION_SHAPES = ((1.0, 12 * MM), (0.0, 12 * MM), (1.0, 0.0), (1.0, 6 * MM), (1.0, 9 * MM))
+#: The shapes of the law fitted without rig terms, before the rig's share was separated (levers 6–24 mm).
+PREVIOUS_SHAPES = (RIM_COMPRESSION_SHAPES[:5], RIM_EXTENSION_SHAPES[:3])
+#: Wrench axes that carry a per-session rig offset. Not Fz: at a neutral check the cup's
+#: own normal force is not zero, so a session's Fz offset cannot be told from the law.
+RIG_OFFSET_AXES = (True, True, False, True, True, True)
 
 
 @dataclass(frozen=True)
@@ -79,9 +97,14 @@ class Fit:
     stiffness: NDArray[np.float64]
     linear: NDArray[np.float64]  # K, physical units (6 x 6)
     torsion: float
+    offsets: NDArray[np.float64] | None = None  # (sessions, 6) rig offsets, N and N·m; None: no rig terms
+    lever: NDArray[np.float64] | None = None  # (3,) torque-reference lever of the rig, m
 
 
-def _basis() -> list[Term]:
+def _basis(
+    compression_shapes: tuple[tuple[float, float], ...] = RIM_COMPRESSION_SHAPES,
+    extension_shapes: tuple[tuple[float, float], ...] = RIM_EXTENSION_SHAPES,
+) -> list[Term]:
     """Candidate dead-band springs.
 
     - z bottoming-out: ``sz`` stiffens below a threshold (compression side) and, far
@@ -90,7 +113,8 @@ def _basis() -> list[Term]:
       ``u`` is the lip's normal motion at radius r plus a lateral share alpha; such a
       spring engages when that side of the lip is compressed (or stretched) past a
       threshold, so bending, lateral and z stiffness all grow in compression and
-      shear couples to bending, as the data show.
+      shear couples to bending, as the data show. The ratio ``r / alpha`` is the
+      lever of that coupling (torque per lateral force); the shapes span 3 to 24 mm.
     """
     terms: list[Term] = []
     e = np.eye(6)
@@ -103,12 +127,12 @@ def _basis() -> list[Term]:
         # rim point at radius*(ux, uy): its normal motion under (ax, ay) is radius*(uy ax - ux ay)
         return e[2] + alpha * (ux * e[0] + uy * e[1]) + radius * (uy * e[3] - ux * e[4])
 
-    for alpha, radius in ((1.0, 0.0), (0.0, 12 * MM), (1.0, 12 * MM), (0.5, 12 * MM), (1.0, 6 * MM)):
+    for alpha, radius in compression_shapes:
         for a in (-1.5, -1.0, -0.5, 0.0, 0.5, 1.0, 2.0, 3.0, 5.0, 8.0):
             for ux, uy in RIM_DIRECTIONS:
                 kind = f"rim-compression(a={alpha},r={radius / MM:.0f}mm,u=({ux:+.0f},{uy:+.0f}))<{a:+.1f}mm"
                 terms.append(Term(rim(alpha, radius, ux, uy), a * MM, UNBOUNDED, kind))
-    for alpha, radius in ((1.0, 12 * MM), (0.0, 12 * MM), (1.0, 0.0)):
+    for alpha, radius in extension_shapes:
         for a in (2.0, 4.0, 6.0, 8.0, 10.0):
             for ux, uy in RIM_DIRECTIONS:
                 kind = f"rim-extension(a={alpha},r={radius / MM:.0f}mm,u=({ux:+.0f},{uy:+.0f}))>{a:+.1f}mm"
@@ -167,17 +191,26 @@ def _solve(
     ridge: float,
     curvature: NDArray[np.float64],
     caps: NDArray[np.float64],
-) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    rig: NDArray[np.float64] | None = None,
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
     """Convex least squares: k >= 0 for the dead-band columns, K_s PSD for the linear part.
 
     ``curvature[i, j]`` is column i's stiffness along joint j per unit k; the sum with
     every spring engaged plus K's diagonal is kept below ``caps`` (stable simulation).
+    ``rig`` holds the columns of the rig's free parameters (offsets, lever), fitted
+    jointly; their values are the third result.
     """
     k = cp.Variable(columns.shape[1], nonneg=True)
     K_excess = cp.Variable((6, 6), PSD=True)
     K = K_excess + np.diag(LINEAR_FLOOR * JOINT_SCALE**2)
     residual = columns @ k + linear @ cp.vec(K, order="C") - target
+    b = None
+    if rig is not None and rig.shape[1]:
+        b = cp.Variable(rig.shape[1])
+        residual = residual + rig @ b
     objective = cp.sum_squares(residual) / target.size + ridge * cp.sum_squares(k)
+    if b is not None:  # a whisper of ridge: a session without samples gets a zero offset
+        objective += 1e-9 * cp.sum_squares(b)
     objective += 1e-6 * cp.sum_squares(cp.vec(K, order="C"))
     engaged = curvature.T @ k + cp.multiply(cp.diag(K), 1.0 / JOINT_SCALE**2)
     problem = cp.Problem(cp.Minimize(objective), [engaged <= caps])
@@ -188,15 +221,52 @@ def _solve(
     K_value = K_value - np.diag(LINEAR_FLOOR * JOINT_SCALE**2)
     eigval, eigvec = np.linalg.eigh(K_value)
     K_value = (eigvec * np.maximum(eigval, 0.0)) @ eigvec.T + np.diag(LINEAR_FLOOR * JOINT_SCALE**2)
-    return np.maximum(k.value, 0.0), K_value
+    return np.maximum(k.value, 0.0), K_value, (np.zeros(0) if b is None else np.asarray(b.value))
+
+
+def _rig_columns(session: NDArray[np.int64], W: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Wrench-space columns (n * 6, S * 5 + 3) of the rig: one offset per session and axis, the lever.
+
+    The lever's torque ``lever x F`` uses the measured force (its noise, 0.04 N, is
+    negligible beside the forces of 1–20 N it multiplies).
+    """
+    n, sessions = len(W), int(session.max()) + 1
+    columns = []
+    for s in range(sessions):
+        for axis in np.flatnonzero(RIG_OFFSET_AXES):
+            column = np.zeros((n, 6))
+            column[session == s, axis] = 1.0
+            columns.append(column.ravel())
+    for unit in np.eye(3):
+        column = np.zeros((n, 6))
+        column[:, 3:] = np.cross(unit, W[:, :3])
+        columns.append(column.ravel())
+    return np.stack(columns, axis=1)
 
 
 def fit_law(
-    q: NDArray[np.float64], W: NDArray[np.float64], torsion: float, budget: int, ridge: float = 1e-5
+    q: NDArray[np.float64],
+    W: NDArray[np.float64],
+    torsion: float,
+    budget: int,
+    ridge: float = 1e-5,
+    session: NDArray[np.int64] | None = None,
+    scale: NDArray[np.float64] | None = None,
+    shapes: tuple[tuple[tuple[float, float], ...], tuple[tuple[float, float], ...]] | None = None,
 ) -> Fit:
-    """Fit the law on samples (q, W), keeping at most ``budget`` dead-band tendons."""
-    basis = _basis()
+    """Fit the law on samples (q, W), keeping at most ``budget`` dead-band tendons.
+
+    With ``session`` (each sample's session index, :func:`~suction_gym.sim.cup_law_rig.find_sessions`)
+    the rig's offsets (``RIG_OFFSET_AXES``) and torque lever are fitted jointly with
+    the law, and the law explains what remains: the cup. ``scale`` (per axis, 1/std)
+    weighs the axes; by default the samples' own standard deviations. ``shapes``
+    (compression, extension rim shapes) replaces the basis's (``PREVIOUS_SHAPES``: the
+    law as fitted before the rig's share was separated).
+    """
+    basis = _basis(*shapes) if shapes is not None else _basis()
     problem = _Problem(q, W, basis, torsion)
+    if scale is not None:
+        problem.scale = np.asarray(scale, dtype=np.float64)
     row_scale = np.tile(problem.scale, len(q))
     columns = problem.term_columns(basis) * row_scale[:, None]
     norms = np.sqrt(np.mean(columns**2, axis=0))
@@ -204,35 +274,51 @@ def fit_law(
     columns /= norms
     linear = problem.linear_columns() * row_scale[:, None]
     target = (W.ravel() - problem.torsion_column()) * row_scale
+    rig = None if session is None else _rig_columns(np.asarray(session), W) * row_scale[:, None]
     curvature = np.array([t.coef**2 for t in basis]) / norms[:, None]
     caps = STIFFNESS_CAP - np.array([0.0, 0.0, 0.0, 0.0, 0.0, torsion])
     support = np.arange(len(basis))
     while True:
-        k, _ = _solve(columns[:, support], linear, target, ridge, curvature[support], caps)
+        k, _, _ = _solve(columns[:, support], linear, target, ridge, curvature[support], caps, rig)
         active = k > 1e-6 * max(k.max(), 1e-300)
         support, k = support[active], k[active]
         if len(support) <= budget:
             break
         drop = np.argsort(k)[: max(1, len(support) // 10)]  # weakest tenth
         support = np.delete(support, drop)
-    k, K_scaled = _solve(columns[:, support], linear, target, ridge, curvature[support], caps)
+    k, K_scaled, b = _solve(columns[:, support], linear, target, ridge, curvature[support], caps, rig)
     keep = k > 1e-6 * max(k.max(), 1e-300)
-    support, k = support[keep], k[keep]
+    if not np.all(keep):  # refit without the vanished terms, so the rig values go with the terms kept
+        support = support[keep]
+        k, K_scaled, b = _solve(columns[:, support], linear, target, ridge, curvature[support], caps, rig)
     K = K_scaled / np.outer(JOINT_SCALE, JOINT_SCALE)
-    return Fit([basis[i] for i in support], k / norms[support], K, torsion)
+    if session is None:
+        return Fit([basis[i] for i in support], k / norms[support], K, torsion)
+    axes = np.flatnonzero(RIG_OFFSET_AXES)
+    offsets = np.zeros((int(np.max(session)) + 1, 6))
+    offsets[:, axes] = b[: len(offsets) * len(axes)].reshape(len(offsets), len(axes))
+    return Fit([basis[i] for i in support], k / norms[support], K, torsion, offsets, b[-3:].copy())
 
 
-def estimate_torsion(q: NDArray[np.float64], tau: NDArray[np.float64]) -> tuple[float, float, int]:
+def estimate_torsion(
+    q: NDArray[np.float64], tau: NDArray[np.float64], session: NDArray[np.int64] | None = None
+) -> tuple[float, float, int]:
     """Torsion stiffness from near-straight samples with a twist: tau_az = -k az + c.
 
+    With ``session``, ``c`` is one intercept per session (the rig's Tz offset).
     Returns (k, standard error, samples used), N·m/rad.
     """
     bend = np.linalg.norm(q[:, 3:5], axis=1)
     mask = (bend < 0.05) & (np.abs(q[:, 5]) > 1e-6)
-    design = np.column_stack([q[mask, 5], np.ones(mask.sum())])
+    if session is None:
+        intercepts = np.ones((mask.sum(), 1))
+    else:
+        present = np.unique(session[mask])
+        intercepts = (session[mask][:, None] == present[None, :]).astype(np.float64)
+    design = np.column_stack([q[mask, 5], intercepts])
     coef, *_ = np.linalg.lstsq(design, tau[mask, 5], rcond=None)
     residual = tau[mask, 5] - design @ coef
-    variance = residual @ residual / (mask.sum() - 2)
+    variance = residual @ residual / (mask.sum() - design.shape[1])
     stderr = float(np.sqrt(variance * np.linalg.inv(design.T @ design)[0, 0]))
     return float(-coef[0]), stderr, int(mask.sum())
 
@@ -273,34 +359,180 @@ def _affine(X_train, W_train, X_test) -> NDArray[np.float64]:
 
 
 
+
+
+def knn_local_linear(
+    X_train: NDArray[np.float64], W_train: NDArray[np.float64], X_test: NDArray[np.float64],
+    k: int = 30, ridge: float = 0.1,
+) -> NDArray[np.float64]:
+    """A local k-NN baseline: affine least squares on the k nearest training samples, at each query.
+
+    Neighbours by Euclidean distance with each axis divided by its training std; the
+    slope has a small ridge (in those units) so a neighbourhood of pure translations
+    stays well posed. Not passive, not conservative, not simulable: a yardstick.
+    """
+    scale = X_train.std(axis=0)
+    scale[scale == 0.0] = 1.0
+    train, test = X_train / scale, X_test / scale
+    k = min(k, len(train))
+    _, neighbours = cKDTree(train).query(test, k=k)
+    regular = ridge * np.eye(7)
+    regular[0, 0] = 0.0
+    predicted = np.empty((len(test), W_train.shape[1]))
+    for i, rows in enumerate(np.atleast_2d(neighbours)):
+        design = np.hstack([np.ones((k, 1)), train[rows] - test[i]])
+        coef = np.linalg.solve(design.T @ design + regular, design.T @ W_train[rows])
+        predicted[i] = coef[0]
+    return predicted
+
+
+def bias_free_scale(X: NDArray[np.float64], W: NDArray[np.float64], session: NDArray[np.int64]) -> NDArray[np.float64]:
+    """Per-axis 1/std of the wrenches once each session's neutral-check median is removed.
+
+    The raw torque spread is mostly the rig's session offsets (Ty: 18 N·mm raw, 6 N·mm
+    without them); weighing the fit by it would leave the cup's torques nearly unweighted.
+    Axes that a neutral check cannot read (Fz) keep their raw spread.
+    """
+    checks = neutral_checks(X) & (X[:, 2] <= -9.0 * MM)  # below the bottoming-out region
+    corrected = W.copy()
+    for s in np.unique(session):
+        here = session == s
+        seen = here & checks
+        if seen.any():
+            offset = np.median(W[seen], axis=0)
+            offset[~np.asarray(RIG_OFFSET_AXES)] = 0.0
+            corrected[here] -= offset
+    return 1.0 / corrected.std(axis=0)
+
+
+#: Compression bands (sz, m) of :func:`coupling_asymmetry`.
+COUPLING_BANDS = ((-2e-3, 0.5e-3), (0.5e-3, 3e-3), (3e-3, 6e-3), (6e-3, 9e-3), (9e-3, 13e-3))
+
+
+def coupling_asymmetry(X: NDArray[np.float64], W: NDArray[np.float64]) -> list[tuple[float, float, int, NDArray]]:
+    """Shear–bend coupling of the data, both ways, per compression band: a conservative cup has them equal.
+
+    In each band of ``sz`` (bends under 0.3 rad), one affine fit of the joint forces
+    ``J^T W`` against ``q`` gives a local stiffness ``K = -d tau / d q``. Returns
+    (sz low, sz high, samples, [K(ay<-sx), K(sx<-ay), K(ax<-sy), K(sy<-ax)]) per band, N.
+    """
+    q = displacement_to_joints(X, CUP_NEUTRAL_LENGTH)
+    tau = joint_forces_from_wrench(q, W)
+    rows = []
+    for low, high in COUPLING_BANDS:
+        here = (q[:, 2] >= low) & (q[:, 2] < high) & (np.linalg.norm(q[:, 3:5], axis=1) < 0.3)
+        design = np.column_stack([np.ones(here.sum()), q[here]])
+        coef, *_ = np.linalg.lstsq(design, tau[here], rcond=None)
+        K = -coef[1:].T
+        rows.append((low, high, int(here.sum()), np.array([K[4, 0], K[0, 4], K[3, 1], K[1, 3]])))
+    return rows
+
+
+@dataclass(frozen=True)
+class SplitScore:
+    """NRMSE (per axis, RMSE / std of the scored targets) of the compared methods on one hold-out."""
+
+    name: str
+    train: int
+    test: int
+    raw: dict[str, NDArray[np.float64]]  # method -> NRMSE against the measured wrenches
+    bias_removed: dict[str, NDArray[np.float64]]  # method -> NRMSE against the wrenches less the rig's share
+    rmse_bias_removed: dict[str, NDArray[np.float64]]  # method -> RMSE (N, N·mm) against the same
+    rig: RigBias
+
+
 @dataclass(frozen=True)
 class CupLawFitReport:
-    """What :func:`fit_cup_law` found: the law fitted on all data and the figures that judge it.
-
-    NRMSE values are per axis (``AXES``), RMSE / std of the scored set; ``holdout_rmse``
-    is in N and N·mm (``UNITS``).
-    """
+    """What :func:`fit_cup_law` found: the law fitted on all data and the figures that judge it."""
 
     law: CupLaw
+    rig: RigBias
     samples: int
     torsion: tuple[float, float, int]  # stiffness (N·m/rad), its standard error, samples used
-    holdout_train: int
-    holdout_test: int
+    splits: dict[str, SplitScore]
     holdout_tendons: int
-    holdout_nrmse: dict[str, NDArray[np.float64]]  # global affine, tendon law, law (train), law + const offset
-    holdout_rmse: NDArray[np.float64]
-    all_data_nrmse: NDArray[np.float64]
+    all_data_nrmse: NDArray[np.float64]  # against the wrenches less the rig's share
     max_local_stiffness: NDArray[np.float64]  # per joint over the data (N/m, N·m/rad)
     all_engaged_stiffness: NDArray[np.float64]  # per joint with every tendon engaged
+    coupling: dict[str, list[tuple[float, float, int, NDArray]]] = field(default_factory=dict)
+
+    def tables(self) -> str:
+        """The hold-out tables as plain text (what the command line prints)."""
+        lines = []
+        for score in self.splits.values():
+            for title, rows in (("measured wrenches", score.raw), ("rig's share removed", score.bias_removed)):
+                lines.append(f"\n{score.name} ({score.test} test / {score.train} train), {title}: NRMSE")
+                lines.append(_table(rows))
+            lines.append("RMSE with the rig's share removed (N, N·mm)")
+            lines.append(_table(score.rmse_bias_removed, mean=False))
+        lines.append(f"\nrig fitted on all data: {self.rig.sessions} sessions, torque lever "
+                     + " ".join(f"{v * 1e3:+.2f}" for v in self.rig.lever) + " mm; offsets (N, N·mm):")
+        lines.append(f"{'session':>8}{'first':>7}" + "".join(f"{axis:>8}" for axis in AXES))
+        for i, (start, row) in enumerate(zip(self.rig.session_starts, self.rig.offsets, strict=True)):
+            lines.append(f"{i:>8}{start:>7}" + "".join(f"{v * u:>8.2f}" for v, u in zip(row, UNIT_SCALE, strict=True)))
+        for title, rows in self.coupling.items():
+            lines.append(f"\nshear-bend coupling, {title} (N): K(ay<-sx) K(sx<-ay) | K(ax<-sy) K(sy<-ax)")
+            for low, high, n, K in rows:
+                lines.append(f"  sz {low * 1e3:+5.1f}..{high * 1e3:+5.1f} mm ({n:>3} samples): "
+                             f"{K[0]:7.2f} {K[1]:7.2f} | {K[2]:7.2f} {K[3]:7.2f}")
+        return "\n".join(lines)
+
+
+def _table(rows: dict[str, NDArray[np.float64]], mean: bool = True) -> str:
+    width = max(len(name) for name in rows) + 2
+    lines = [f"{'':<{width}}" + "".join(f"{axis:>8}" for axis in AXES) + (f"{'mean':>8}" if mean else "")]
+    for name, values in rows.items():
+        line = f"{name:<{width}}" + "".join(f"{v:>8.3f}" for v in values)
+        lines.append(line + (f"{values.mean():>8.3f}" if mean else ""))
+    return "\n".join(lines)
+
+
+def _score_split(
+    name: str, X: NDArray[np.float64], W: NDArray[np.float64], q: NDArray[np.float64],
+    session: NDArray[np.int64], train: NDArray[np.int64], test: NDArray[np.int64],
+    torsion: float, budget: int, compare_previous: bool, torsion_previous: float = 0.0,
+) -> tuple[SplitScore, int]:
+    scale = bias_free_scale(X[train], W[train], session[train])
+    fit = fit_law(q[train], W[train], torsion, budget, session=session[train], scale=scale)
+    law = to_cup_law(fit, {})
+    check = _Problem(q[test], W[test], fit.terms, torsion).predict(fit)
+    if not np.allclose(law.contact_wrench(X[test]), check, rtol=1e-7, atol=1e-9):
+        raise RuntimeError("the tendon law and the fit disagree")
+    rig = RigBias.from_sessions(session, fit.offsets, fit.lever)
+    cup = rig.remove(W)
+    share = W - cup
+    predictions = {
+        "global affine": (_affine(X[train], W[train], X[test]), _affine(X[train], cup[train], X[test])),
+        "k-NN (k=30)": (knn_local_linear(X[train], W[train], X[test]), knn_local_linear(X[train], cup[train], X[test])),
+    }
+    if compare_previous:
+        previous_fit = fit_law(q[train], W[train], torsion_previous, budget, shapes=PREVIOUS_SHAPES)
+        previous = to_cup_law(previous_fit, {}).contact_wrench(X[test])
+        predictions["previous law (no rig terms)"] = (previous, previous)
+    mine = law.contact_wrench(X[test])
+    predictions["tendon law"] = (mine, mine)
+    raw = {method: nrmse(pred[0], W[test]) for method, pred in predictions.items()}
+    raw["tendon law + rig"] = nrmse(mine + share[test], W[test])
+    removed = {method: nrmse(pred[1], cup[test]) for method, pred in predictions.items()}
+    rmse = {
+        method: np.sqrt(np.mean((pred[1] - cup[test]) ** 2, axis=0)) * UNIT_SCALE
+        for method, pred in predictions.items()
+    }
+    score = SplitScore(name, len(train), len(test), raw, removed, rmse, rig)
+    return score, len(law.all_tendons)
 
 
 def fit_cup_law(X: NDArray[np.float64], W: NDArray[np.float64], budget: int = 28, holdout: float = 0.2,
-                seed: int = 0, record: dict[str, Any] | None = None) -> CupLawFitReport:
-    """Fit the law to real samples (displacements ``X``, wrenches ``W``, SI), score it, refit on all.
+                seed: int = 0, record: dict[str, Any] | None = None,
+                compare_previous: bool = False) -> CupLawFitReport:
+    """Fit the law and the rig's share to real samples (displacements ``X``, wrenches ``W``, SI, file order).
 
     Scores the procedure on a random hold-out (``holdout`` of the samples, ``seed``)
-    beside one global affine fit, then refits on every sample. ``record`` (e.g. the
-    command and the data file's name and hash) leads the law's metadata.
+    and on every third compression level held out, against the measured wrenches and
+    against them less the rig's share fitted on the training part, beside a global
+    affine fit and a local k-NN fit (and, with ``compare_previous``, the previous
+    procedure: no rig terms, ``PREVIOUS_SHAPES``); then refits on every sample. ``record`` (e.g. the command and
+    the data file's name and hash) leads the law's metadata.
     """
     q = displacement_to_joints(X, CUP_NEUTRAL_LENGTH)
     tau = joint_forces_from_wrench(q, W)
@@ -308,27 +540,26 @@ def fit_cup_law(X: NDArray[np.float64], W: NDArray[np.float64], budget: int = 28
     compressed = q[:, 2] < -1.0 * MM
     if not np.median(W[compressed, 2]) > 0.0:
         raise ValueError("sign check failed: compression should give Fz > 0 (cup on object, contact frame)")
+    session = find_sessions(X)
+    torsion, torsion_se, torsion_n = estimate_torsion(q, tau, session)
+    torsion_previous = estimate_torsion(q, tau)[0]  # one intercept, as the previous procedure had it
 
-    torsion, torsion_se, torsion_n = estimate_torsion(q, tau)
-    train, test = holdout_split(len(X), holdout, seed)
-    fit = fit_law(q[train], W[train], torsion, budget)
-    holdout_law = to_cup_law(fit, {})
-    pred_test = holdout_law.contact_wrench(X[test])
-    pred_train = holdout_law.contact_wrench(X[train])
-    check = _Problem(q[test], W[test], fit.terms, torsion).predict(fit)
-    if not np.allclose(pred_test, check, rtol=1e-7, atol=1e-9):
-        raise RuntimeError("the tendon law and the fit disagree")
-    affine = nrmse(_affine(X[train], W[train], X[test]), W[test])
-    law = nrmse(pred_test, W[test])
-    law_train = nrmse(pred_train, W[train])
-    bias = (W[train] - pred_train).mean(axis=0)  # diagnostic only: a constant sensor offset
-    law_bias = nrmse(pred_test + bias, W[test])
-    rmse = np.sqrt(np.mean((pred_test - W[test]) ** 2, axis=0)) * UNIT_SCALE
+    splits, tendons = {}, 0
+    for key, name, (train, test) in (
+        ("random", f"random {holdout:.0%} hold-out (seed {seed})", holdout_split(len(X), holdout, seed)),
+        ("levels", "every 3rd compression level held out", level_split(X)),
+    ):
+        splits[key], count = _score_split(name, X, W, q, session, train, test, torsion, budget, compare_previous,
+                                          torsion_previous)
+        tendons = max(tendons, count)
 
-    fit_all = fit_law(q, W, torsion, budget)
+    fit_all = fit_law(q, W, torsion, budget, session=session, scale=bias_free_scale(X, W, session))
     provisional = to_cup_law(fit_all, {})
-    pred_all = provisional.contact_wrench(X)
-    all_nrmse = nrmse(pred_all, W)
+    rig = RigBias.from_sessions(session, fit_all.offsets, fit_all.lever)
+    all_nrmse = nrmse(provisional.contact_wrench(X), rig.remove(W))
+    offsets_only = W - np.asarray(rig.offsets)[session]
+    coupling = {"session offsets removed": coupling_asymmetry(X, offsets_only),
+                "rig share removed (offsets and lever)": coupling_asymmetry(X, rig.remove(W))}
     rest = provisional.joint_forces(np.zeros(6))
     if np.abs(rest).max() >= 1e-9:
         raise RuntimeError(f"the law is not at rest at q = 0: {rest}")
@@ -339,33 +570,34 @@ def fit_cup_law(X: NDArray[np.float64], W: NDArray[np.float64], budget: int = 28
     def per_axis(values: NDArray[np.float64]) -> dict[str, float]:
         return {a: round(float(v), 4) for a, v in zip(AXES, values, strict=True)}
 
+    def split_record(score: SplitScore) -> dict[str, Any]:
+        return {
+            "name": score.name, "train": score.train, "test": score.test,
+            "nrmse_raw": {method: per_axis(v) for method, v in score.raw.items()},
+            "nrmse_bias_removed": {method: per_axis(v) for method, v in score.bias_removed.items()},
+            "rmse_bias_removed": {method: per_axis(v) for method, v in score.rmse_bias_removed.items()},
+            "rmse_units": dict(zip(AXES, UNITS, strict=True)),
+        }
+
     metadata = {
         **(record or {}),
         "samples": len(X),
         "law": "qfrc_passive = -sum_i coef_i * k_i * deadband(coef_i . q, springlength_i); q = (sx, sy, sz, "
         "ax, ay, az) in m and rad; W = J(q)^-T qfrc_passive (cup on object, contact frame)",
-        "fit": "convex least squares in wrench space (axes scaled by their std), k >= 0, PSD linear part, "
-        f"ridge 1e-5, pruned to <= {budget} dead-band tendons; cvxpy + Clarabel",
+        "fit": "convex least squares in wrench space, measured = law + rig (per-session offsets on Fx Fy Tx Ty "
+        "Tz, torque-reference lever), axes scaled by their std less the neutral checks' session offsets, "
+        f"k >= 0, PSD linear part, ridge 1e-5, pruned to <= {budget} dead-band tendons; cvxpy + Clarabel",
         "torsion_estimate": {
             "stiffness": round(torsion, 5),
             "stderr": round(torsion_se, 5),
             "samples": torsion_n,
             "units": "N*m/rad",
+            "intercepts": "one per session",
         },
-        "holdout": {
-            "fraction": holdout,
-            "seed": seed,
-            "test": len(test),
-            "train": len(train),
-            "nrmse_global_affine": per_axis(affine),
-            "nrmse_law": per_axis(law),
-            "nrmse_law_mean": round(float(law.mean()), 4),
-            "nrmse_global_affine_mean": round(float(affine.mean()), 4),
-            "nrmse_law_plus_constant_offset": per_axis(law_bias),
-            "rmse_law": {a: round(float(v), 4) for a, v in zip(AXES, rmse, strict=True)},
-            "rmse_units": dict(zip(AXES, UNITS, strict=True)),
-        },
-        "all_data_nrmse": per_axis(all_nrmse),
+        "rig": rig.to_dict(),
+        "holdout": {**split_record(splits["random"]), "fraction": holdout, "seed": seed},
+        "holdout_levels": {**split_record(splits["levels"]), "level_step_m": 0.5e-3, "every": 3},
+        "all_data_nrmse_bias_removed": per_axis(all_nrmse),
         "max_local_stiffness_over_data": dict(
             zip(JOINT_ORDER, (round(float(v), 4) for v in max_local), strict=True)
         ),
@@ -373,9 +605,6 @@ def fit_cup_law(X: NDArray[np.float64], W: NDArray[np.float64], budget: int = 28
     }
     law_all = CupLaw(provisional.tendons, provisional.torsion_stiffness, provisional.neutral_length, metadata)
     return CupLawFitReport(
-        law=law_all, samples=len(X), torsion=(torsion, torsion_se, torsion_n), holdout_train=len(train),
-        holdout_test=len(test), holdout_tendons=len(holdout_law.all_tendons),
-        holdout_nrmse={"global affine": affine, "tendon law": law, "law (train)": law_train,
-                       "law + const offset": law_bias},
-        holdout_rmse=rmse, all_data_nrmse=all_nrmse, max_local_stiffness=max_local,
-        all_engaged_stiffness=all_active)
+        law=law_all, rig=rig, samples=len(X), torsion=(torsion, torsion_se, torsion_n), splits=splits,
+        holdout_tendons=tendons, all_data_nrmse=all_nrmse, max_local_stiffness=max_local,
+        all_engaged_stiffness=all_active, coupling=coupling)
