@@ -24,10 +24,10 @@ __all__ = ["OBS_SLICES", "Perturbation", "Task", "TaskConfig"]
 if "suction_gym/BlockTilt-v0" not in registry:
     register(
         id="suction_gym/BlockTilt-v0",
-        entry_point="suction_gym.envs.block_tilt_v0:BlockTiltEnv",
+        entry_point="suction_gym.envs.factory:make_block_tilt",
     )
 if "suction_gym/BlockTiltReal-v0" not in registry:
     register(
         id="suction_gym/BlockTiltReal-v0",
-        entry_point="suction_gym.hardware.real.env:BlockTiltRealEnv",
+        entry_point="suction_gym.envs.factory:make_block_tilt_real",
     )
