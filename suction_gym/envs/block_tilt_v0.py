@@ -19,7 +19,7 @@ from suction_gym.rendering import check_render_mode
 from suction_gym.sim.cup_law import CupLaw
 from suction_gym.sim.effectors import make_effector
 from suction_gym.sim.scene import Scene
-from suction_gym.spaces import OBS_SLICES, OBSERVATION_SIZE, observation_space
+from suction_gym.spaces import OBS_SLICES, OBSERVATION_SIZE, checked_action, observation_space
 from suction_gym.tasks import StartConfig, Task, TaskConfig, load_task_config, make_task
 
 DEFAULT_CAMERA_CONFIG = {"distance": 0.45, "elevation": -12.0, "azimuth": 90.0, "lookat": np.array([0.0, 0.0, 0.05])}
@@ -304,11 +304,7 @@ class BlockTiltEnv(MujocoEnv):
 
     def step(self, action: NDArray[np.floating]) -> tuple[NDArray[np.float64], float, bool, bool, dict[str, Any]]:
         """Move the wrist by the scaled twist increment over one control period."""
-        action = np.asarray(action, dtype=np.float64)
-        if action.shape != (6,):
-            raise ValueError(f"action must have shape (6,), got {action.shape}")
-        if not np.all(np.isfinite(action)):
-            raise ValueError(f"action must be finite, got {action.tolist()}")
+        action = checked_action(action)
         action = np.clip(action, -1.0, 1.0)
         twist = action * self.task.action_scale
         self.scene.move_wrist(self._world_from_task @ twist[:3], self._world_from_task @ twist[3:])

@@ -36,7 +36,7 @@ from suction_gym.hardware.geometry import (
 from suction_gym.hardware.log import CallLog, DatagramLog
 from suction_gym.hardware.real.safety import check_pose, limit_step, wrench_level
 from suction_gym.hardware.real.wrench_pipeline import WrenchPipeline
-from suction_gym.spaces import OBS_SLICES, OBSERVATION_SIZE, action_space, observation_space
+from suction_gym.spaces import OBS_SLICES, OBSERVATION_SIZE, action_space, checked_action, observation_space
 from suction_gym.tasks import TOOL_DOWN_QUAT, Task, load_task_config, make_task
 
 AngleEstimator = Callable[[NDArray[np.float64]], "float | None"]
@@ -491,11 +491,7 @@ class BlockTiltRealEnv(gym.Env):
 
     def step(self, action: NDArray[np.floating]) -> tuple[NDArray[np.float64], float, bool, bool, dict[str, Any]]:
         """Stream the scaled twist increment over one control period, then observe."""
-        action = np.asarray(action, dtype=np.float64)
-        if action.shape != (6,):
-            raise ValueError(f"action must have shape (6,), got {action.shape}")
-        if not np.all(np.isfinite(action)):
-            raise ValueError(f"action must be finite, got {action.tolist()}")
+        action = checked_action(action)
         self._ensure_open()
         if self._needs_reset:
             raise RuntimeError("call reset() first: the episode has not started or has ended"
