@@ -34,6 +34,7 @@ from agents.qp import cup_kernels
 from agents.qp.cup_model import LocallyLinearCupModel
 from suction_gym.calibration.dataset import CalibrationDataset, synthetic_dataset
 from suction_gym.calibration.real_data import default_real_data_path, real_data_missing_message
+from suction_gym.cli import UsageError, run
 
 #: The timed queries: name → call(model, x, w).
 QUERIES: dict[str, Callable[[LocallyLinearCupModel, np.ndarray, np.ndarray], object]] = {
@@ -115,14 +116,14 @@ def bench_size(n: int, repeats: int, seed: int) -> dict[str, tuple[float, float]
     return results
 
 
-def main(argv: list[str] | None = None) -> None:
+def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--n", type=int, nargs="+", default=[2000, 20000], help="data set sizes")
     parser.add_argument("--repeats", type=int, default=3000, help="timed calls per query and path")
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args(argv)
     if min(args.n) < 100 or args.repeats < 1:
-        raise SystemExit("--n must be at least 100 and --repeats at least 1")
+        raise UsageError("--n must be at least 100 and --repeats at least 1")
     if not cup_kernels.COMPILED:
         print("numba is not installed: the new path is the numpy path, the ratios are 1 up to noise\n")
 
@@ -135,7 +136,8 @@ def main(argv: list[str] | None = None) -> None:
         new_growth = by_size[large][pair][1] / by_size[small][pair][1]
         print(f"query pair, {large} / {small} samples (data x{large / small:.0f}): old x{old_growth:.2f}, "
               f"new x{new_growth:.2f}")
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(run(main))

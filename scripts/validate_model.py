@@ -33,6 +33,7 @@ from numpy.typing import NDArray
 from agents.qp.cup_model import CHARACTERISTIC_W, CHARACTERISTIC_X, LocallyLinearCupModel, axis_scales
 from suction_gym.calibration.dataset import CalibrationDataset, synthetic_dataset
 from suction_gym.calibration.real_data import default_real_data_path, real_data_missing_message
+from suction_gym.cli import run
 
 #: (label, constructor options) of the compared configurations; global first (baseline).
 CONFIGS: tuple[tuple[str, dict], ...] = (
@@ -185,7 +186,7 @@ def sweep(dataset: CalibrationDataset, args: argparse.Namespace, seeds: list[int
         print(f"| {label} | " + " | ".join(f"{c:.3f}" for c in cells) + " |")
 
 
-def main(argv: list[str] | None = None) -> None:
+def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     source = parser.add_mutually_exclusive_group()
     source.add_argument("--data", help="calibration file: .npz (CalibrationDataset) or .json (real layout)")
@@ -205,7 +206,7 @@ def main(argv: list[str] | None = None) -> None:
     seeds = list(range(args.seed, args.seed + args.repeats))
     if args.sweep:
         sweep(dataset, args, seeds)
-        return
+        return 0
     random_results: dict[str, dict[str, NDArray]] = {}
     for label, options in CONFIGS:
         runs = [evaluate(dataset, *random_holdout(len(dataset), args.holdout, s), options) for s in seeds]
@@ -216,7 +217,8 @@ def main(argv: list[str] | None = None) -> None:
     if len(hold) and len(train) > 100:
         level_results = {label: evaluate(dataset, train, hold, options) for label, options in CONFIGS}
         report(f"every {args.level_every}rd pz level held out ({len(hold)} samples)", level_results)
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(run(main))

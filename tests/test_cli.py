@@ -152,3 +152,14 @@ def test_default_runs_write_under_outputs_and_nothing_into_the_source_tree(tmp_p
     assert fit_cup_law.parser().parse_args([]).output is None
     assert fit_cup_law.DEFAULT_OUTPUT.parts[0] == "outputs" and train.DEFAULT_ROOT.parts[0] == "outputs"
     assert (REPO / ".gitignore").read_text().splitlines().count("outputs/") == 1
+
+
+@pytest.mark.parametrize("script", ["validate_model.py", "bench_model.py"])
+def test_a_wrong_real_data_variable_is_one_line_in_the_model_scripts(script: str, tmp_path: Path) -> None:
+    missing = tmp_path / "nowhere.json"
+    environment = {**os.environ, "SUCTION_GYM_REAL_CUP_DATA": str(missing)}
+    result = subprocess.run([sys.executable, str(REPO / "scripts" / script)], capture_output=True, text=True,
+                            env=environment, timeout=300)
+    assert result.returncode == USAGE_EXIT
+    assert "Traceback" not in result.stderr
+    assert str(missing) in result.stderr and len(result.stderr.strip().splitlines()) == 1
