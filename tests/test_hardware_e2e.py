@@ -20,6 +20,9 @@ from agents.scripted import ScriptedTiltAgent
 from suction_gym.hardware import REAL_ENV_ID
 from suction_gym.hardware.twin import Twin, loopback_rig_config
 
+# Real-time loopback runs against the twin: deselected by default (pyproject, docs/safety.md).
+pytestmark = pytest.mark.realtime
+
 RIG = {"safety": {"egm_timeout": 0.15, "ft_timeout": 0.15}, "episode": {"sigint_handler": False}}
 
 

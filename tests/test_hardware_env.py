@@ -25,6 +25,9 @@ from suction_gym.hardware.drivers.rws import RwsAuthError
 from suction_gym.hardware.log import EGM, RDT, RX, TX, read_calls, read_datagrams
 from suction_gym.hardware.twin import Twin, loopback_rig_config
 
+# Real-time loopback runs against the twin: deselected by default (pyproject, docs/safety.md).
+pytestmark = pytest.mark.realtime
+
 REPO = Path(__file__).resolve().parents[1]
 START_Z = 0.1107  # the light task's nominal wrist height
 # the twin runs in this process, so a pause here (a GC pass, a busy shared machine) pauses the "devices" too:

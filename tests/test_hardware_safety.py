@@ -21,6 +21,9 @@ from suction_gym.hardware.geometry import Pose
 from suction_gym.hardware.real.safety import check_pose
 from suction_gym.hardware.twin import Twin, loopback_rig_config
 
+# Real-time loopback runs against the twin: deselected by default (pyproject, docs/safety.md).
+pytestmark = pytest.mark.realtime
+
 START_Z = 0.1107  # the light task's nominal wrist height
 WATCHDOGS = {"egm_timeout": 0.15, "ft_timeout": 0.15}  # the twin shares this process: a little slack
 RIG = {

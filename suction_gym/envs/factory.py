@@ -15,6 +15,10 @@ from typing import Any
 from suction_gym.config import ConfigError
 
 
+class UnknownArgumentError(ConfigError, TypeError):
+    """An unknown ``gym.make`` keyword: a :class:`ConfigError`, and a ``TypeError`` as Python's own would be."""
+
+
 def _build(target: str, kwargs: dict[str, Any]) -> Any:
     module_name, class_name = target.split(":")
     cls = getattr(importlib.import_module(module_name), class_name)
@@ -22,7 +26,7 @@ def _build(target: str, kwargs: dict[str, Any]) -> Any:
     valid = sorted(name for name in parameters if name != "self")
     unknown = sorted(set(kwargs) - set(valid))
     if unknown:
-        raise ConfigError(f"{class_name}: unknown argument(s) {unknown}; valid arguments are {valid}")
+        raise UnknownArgumentError(f"{class_name}: unknown argument(s) {unknown}; valid arguments are {valid}")
     return cls(**kwargs)
 
 
