@@ -317,6 +317,19 @@ def paper_comparison(episodes: dict[str, list[dict[str, Any]]]) -> str:
 
 
 
+def calibration_comparison(pairs: list[tuple[dict[str, Any], dict[str, Any]]], label: str) -> str:
+    """Each scenario's row with the simulated rig's cup model beside its row with the model from ``label``."""
+    lines = [f"| scenario | simulated rig: success | final angle (°) | {label}: success | final angle (°) | failures |",
+             "|---|---|---|---|---|---|"]
+    for sim, given in pairs:
+        lines.append(
+            f"| {sim['scenario']} | {sim['success_rate']:.0%} | {sim['final_angle_mean_deg']:.2f} ± "
+            f"{sim['final_angle_std_deg']:.2f} | {given['success_rate']:.0%} | {given['final_angle_mean_deg']:.2f} ± "
+            f"{given['final_angle_std_deg']:.2f} | {format_failures(sim['failures'])} / "
+            f"{format_failures(given['failures'])} |")
+    return "\n".join(lines) + "\n"
+
+
 @dataclass
 class SuiteReport:
     """What :func:`run_paper_suite` wrote and the tables it holds."""
@@ -326,6 +339,7 @@ class SuiteReport:
     comparison: str
     baseline_table: str = ""
     baseline_comparison: str = ""
+    calibration_table: str = ""
     files: list[Path] = field(default_factory=list)
 
 
@@ -339,12 +353,17 @@ def select_scenarios(only: re.Pattern[str] | None, baselines: bool = True, targe
 
 def run_paper_suite(agent_name: str, out: Path, episodes: int = 10, seed: int = 0, target_angle_deg: float = 60.0,
                     only: re.Pattern[str] | None = None, baselines: bool = True, model: str | None = None,
-                    json_path: Path | None = None) -> SuiteReport:
+                    json_path: Path | None = None, calibration: Any = None,
+                    calibration_label: str | None = None) -> SuiteReport:
     """Every scenario of the suite (and, with ``baselines``, the comparison rows): results, tables, figures.
 
     Episodes use seeds ``seed, seed + 1, ...``; ``only`` keeps the scenarios and rows
     whose name it matches. Writes ``results.json``, ``results.md`` and the figures into
-    ``out`` (and the JSON to ``json_path`` too when given).
+    ``out`` (and the JSON to ``json_path`` too when given). With ``calibration`` (a
+    :class:`~suction_gym.calibration.dataset.CalibrationDataset`, e.g. the real cup's),
+    the suite's scenarios run a second time with the agent's cup model built from it,
+    as rows ``"<scenario> [cup model: <calibration_label>]"``, and
+    :func:`calibration_comparison` tables them beside the simulated rig's model.
     """
     from agents.experiments.figures import baseline_figures, suite_figures
 
@@ -355,25 +374,42 @@ def run_paper_suite(agent_name: str, out: Path, episodes: int = 10, seed: int = 
     rows, runs_by_name = [], {}
     agent = make_agent(agent_name, model) if scenarios else None
     seeds = range(seed, seed + episodes)
-    with progress_bar((len(scenarios) + len(comparison_rows)) * episodes, f"suite paper ({agent_name})",
-                      "episode") as bar:
-        for name, kwargs in scenarios:
-            env = gym.make(ENV_ID, target_angle_deg=target_angle_deg, **kwargs)
-            try:
-                runs_by_name[name] = run_episodes(env, agent, seeds, bar=bar)
-            finally:
-                env.close()
-            rows.append(summarise_episodes(runs_by_name[name], name))
-            _log_row(bar, rows[-1])
+    label = calibration_label or "given data"
+    runs_given: list[tuple[str, Any]] = [("", agent)]
+    if calibration is not None and scenarios:
+        runs_given.append((f" [cup model: {label}]", make_agent(agent_name, model, calibration=calibration)))
+    calibration_rows: list[tuple[dict[str, Any], dict[str, Any]]] = []
+    with progress_bar((len(scenarios) * len(runs_given) + len(comparison_rows)) * episodes,
+                      f"suite paper ({agent_name})", "episode") as bar:
+        for suffix, scenario_agent in runs_given:
+            for name, kwargs in scenarios:
+                env = gym.make(ENV_ID, target_angle_deg=target_angle_deg, **kwargs)
+                try:
+                    runs_by_name[name + suffix] = run_episodes(env, scenario_agent, seeds, bar=bar)
+                finally:
+                    env.close()
+                rows.append(summarise_episodes(runs_by_name[name + suffix], name + suffix))
+                _log_row(bar, rows[-1])
         baseline_rows, baseline_runs = run_baselines(comparison_rows, episodes, seed, target_angle_deg, bar)
+    if len(runs_given) > 1:
+        by_name = {row["scenario"]: row for row in rows}
+        calibration_rows = [(by_name[name], by_name[name + runs_given[1][0]]) for name, _ in scenarios]
     results: dict[str, Any] = {"suite": "paper", "agent": agent_name, "rows": rows,
                                "episodes": {name: strip_traces(runs) for name, runs in runs_by_name.items()}}
+    if calibration_rows:
+        results["calibration"] = {"label": label, "samples": len(calibration),
+                                  "metadata": dict(calibration.metadata)}
     if comparison_rows:
         results["baseline_rows"] = baseline_rows
         results["baseline_episodes"] = {name: strip_traces(runs) for name, runs in baseline_runs.items()}
     (out / "results.json").write_text(json.dumps(results, indent=2))
-    report = SuiteReport(results, markdown_table(rows) if rows else "", paper_comparison(runs_by_name))
+    main_runs = {name: runs_by_name[name] for name, _ in scenarios}
+    report = SuiteReport(results, markdown_table(rows) if rows else "", paper_comparison(main_runs))
     text = report.table + "\nThe paper's figures beside ours:\n\n" + report.comparison
+    if calibration_rows:
+        report.calibration_table = calibration_comparison(calibration_rows, label)
+        text += ("\nThe agent's cup model from the simulated rig beside the one from " + label + ":\n\n"
+                 + report.calibration_table)
     all_runs = {**runs_by_name, **baseline_runs}
     if comparison_rows:
         report.baseline_table = baseline_table(baseline_rows)
@@ -386,7 +422,7 @@ def run_paper_suite(agent_name: str, out: Path, episodes: int = 10, seed: int = 
     if json_path is not None:
         json_path.write_text(json.dumps(results, indent=2))
         report.files.append(json_path)
-    report.files += suite_figures(out, runs_by_name)
+    report.files += suite_figures(out, main_runs)
     if comparison_rows:
         report.files += baseline_figures(out, all_runs, baseline_rows)
     return report

@@ -37,7 +37,7 @@ from agents.qp.kinematics import BlockTiltKinematics
 from agents.qp.local_model import linearise
 from agents.qp.point_finger import PointFingerQP
 from suction_gym.calibration import calibration_for_task
-from suction_gym.calibration.dataset import CalibrationDataset
+from suction_gym.calibration.dataset import CalibrationDataset, load_calibration
 from suction_gym.config import ConfigError
 from suction_gym.mechanics.rotations import quat_to_matrix
 from suction_gym.spaces import OBS_SLICES
@@ -48,7 +48,8 @@ Array = NDArray[np.float64]
 #: the flat block's QP, a relaxed normal-force threshold, a shorter tilt step, softened edge cones, the hold
 #: (see :meth:`agents.qp.controller.TiltController.plan`).
 DEGRADATIONS = ("preload", "threshold", "step", "soft_cone", "hold")
-#: What ``calibration=`` accepts: a data set, a data-set file, or overrides of the config's ``calibration``.
+#: What ``calibration=`` accepts: a data set, a data-set file (``.npz``, or the real rig's JSON layout), or
+#: overrides of the config's ``calibration``.
 CalibrationSource = CalibrationDataset | str | Path | Mapping[str, Any] | None
 
 
@@ -65,7 +66,7 @@ def calibration_dataset(config: QPAgentConfig, preset: str = "light") -> Calibra
     """
     cal = config.calibration
     if cal.dataset is not None:
-        return CalibrationDataset.load(cal.dataset)
+        return load_calibration(cal.dataset)
     return calibration_for_task(preset, n_samples=cal.n_samples, seed=cal.seed, rig=cal.rig,
                                 cache_dir=cal.cache_dir, progress=cal.progress)
 
@@ -82,7 +83,7 @@ def split_calibration(calibration: CalibrationSource) -> tuple[CalibrationDatase
         path = Path(calibration)
         if not path.is_file():
             raise FileNotFoundError(f"calibration data set {str(path)!r} does not exist")
-        return CalibrationDataset.load(path), {}
+        return load_calibration(path), {}
     raise TypeError(f"calibration must be a CalibrationDataset, a path or a mapping of settings, "
                     f"got {type(calibration).__name__}")
 

@@ -5,6 +5,6 @@ cached on disk or freshly collected on the simulated rig.
 """
 
 from suction_gym.calibration.cache import calibration_for_task, default_cache_dir
-from suction_gym.calibration.dataset import CalibrationDataset
+from suction_gym.calibration.dataset import CalibrationDataset, load_calibration
 
-__all__ = ["CalibrationDataset", "calibration_for_task", "default_cache_dir"]
+__all__ = ["CalibrationDataset", "calibration_for_task", "default_cache_dir", "load_calibration"]

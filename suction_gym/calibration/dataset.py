@@ -265,6 +265,34 @@ class CalibrationDataset:
         )
 
 
+def load_calibration(path: str | os.PathLike[str]) -> CalibrationDataset:
+    """A calibration data set from a file in either layout this project reads.
+
+    This project's ``.npz`` (:meth:`CalibrationDataset.save`, from the simulated or the
+    real rig) or the JSON layout of the paper's rig (``real_cup_calibration.json``,
+    :meth:`CalibrationDataset.from_real_file`). The layout is told by the file's first
+    bytes (a zip archive or a JSON object), not by its name.
+
+    Raises:
+        CalibrationDataError: the file is missing or in neither layout; the message names it.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise CalibrationDataError(f"{path}: no such calibration data file")
+    try:
+        with path.open("rb") as stream:
+            head = stream.read(64)
+    except OSError as error:
+        raise CalibrationDataError(f"{path}: cannot read: {error}") from error
+    if head.startswith(b"PK"):
+        return CalibrationDataset.load(path)
+    if head.lstrip().startswith(b"{"):
+        return CalibrationDataset.from_real_file(path)
+    raise CalibrationDataError(
+        f"{path}: neither a calibration data set (.npz written by scripts/calibrate.py) "
+        "nor the real rig's JSON layout (real_cup_calibration.json)")
+
+
 # ---------------------------------------------------------------------- synthetic law
 def synthetic_wrench(X: ArrayLike, neutral_length: float = 0.0089) -> NDArray[np.float64]:
     """Noise-free wrench of a known nonlinear cup law, shaped like the real data set.

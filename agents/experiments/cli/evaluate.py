@@ -7,12 +7,20 @@ The README's main job. Examples::
     python scripts/evaluate.py --set table_z_offset=0.002 --set friction=0.7 --json out.json
     python scripts/evaluate.py --agent qp --suite paper --episodes 1   # the paper's experiments + figures
     python scripts/evaluate.py --suite paper --only "open loop|point finger"  # some rows only
+    python scripts/evaluate.py --agent qp --calibration real_cup_calibration.json  # the agent's cup model from a file
 
 Writes ``results.json`` and ``results.md`` into ``--out`` (default ``outputs/evaluate``).
 ``--suite paper`` also runs the paper's comparisons (Sec. 7.4) with their own agents:
 the open-loop baseline under the same calibration errors, the point finger at the
 offsets the mechanics pick (``docs/point_finger.md``) and the large-deformation run
 (:mod:`agents.experiments.paper`).
+
+``--calibration PATH`` hands the agent (``qp``, its variants with a cup model, or
+``open_loop``) a calibration data set instead of the simulated rig's: a ``.npz`` of
+``scripts/calibrate.py`` (simulated or real rig) or the real rig's JSON layout
+(``real_cup_calibration.json``), in simulation or with ``--env real``. With
+``--suite paper`` the suite's main rows keep the simulated rig's model and the
+scenarios are run a second time on the given data, with a table of the two side by side.
 """
 
 from __future__ import annotations
@@ -28,12 +36,15 @@ import gymnasium as gym
 
 import suction_gym  # noqa: F401  (registers the environments)
 from agents.registry import AGENTS, make_agent
+from suction_gym.calibration.dataset import load_calibration
 from suction_gym.cli import UsageError, parse_sets, progress_bar, run
 from suction_gym.evaluation import markdown_table, run_episodes, strip_traces, summarise_episodes
 
 DEFAULT_AGENT = "qp"
 DEFAULT_RIG = "twin"
 EFFECTORS = ("suction_cup", "point_finger")
+#: The agents that build a cup model from calibration data (``--calibration``).
+CALIBRATED_AGENTS = ("qp", "qp_keep_orientation", "qp_robust", "open_loop")
 
 
 def needed_effector(agent: Any) -> str | None:
@@ -44,10 +55,11 @@ def needed_effector(agent: Any) -> str | None:
     return needed if isinstance(needed, str) else None
 
 
-def build_agent(name: str, model: str | None) -> Any:
-    """The registry's agent ``name``; a bad name or model is the user's error."""
+def build_agent(name: str, model: str | None, calibration: Any = None) -> Any:
+    """The registry's agent ``name`` (handed ``calibration`` when given); a bad name or model is the user's error."""
+    kwargs = {} if calibration is None else {"calibration": calibration}
     try:
-        return make_agent(name, model)
+        return make_agent(name, model, **kwargs)
     except ValueError as error:
         if isinstance(error, UsageError):
             raise
@@ -96,6 +108,10 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default="outputs/evaluate")
     p.add_argument("--json", default=None, help="also write the results JSON here")
+    p.add_argument("--calibration", type=Path, default=None, metavar="PATH",
+                   help="the agent's calibration data: a .npz of scripts/calibrate.py or the real rig's JSON layout "
+                        f"(agents {', '.join(CALIBRATED_AGENTS)}); with --suite paper, a second run beside the "
+                        "simulated rig's model")
     p.add_argument("--env", default="sim", choices=["sim", "real"],
                    help="sim: BlockTilt-v0; real: BlockTiltReal-v0 on the rig of --config")
     p.add_argument("--config", default=None,
@@ -124,6 +140,9 @@ def _check(args: argparse.Namespace) -> re.Pattern[str] | None:
     if args.suite is not None and args.effector not in (None, "suction_cup"):
         raise UsageError("--suite paper runs the suction cup (its point-finger rows bring their own agent); "
                          "leave out --effector")
+    if args.calibration is not None and args.agent not in CALIBRATED_AGENTS:
+        raise UsageError(f"--calibration applies to the agents with a cup model ({', '.join(CALIBRATED_AGENTS)}), "
+                         f"not --agent {args.agent}")
     if args.only is None:
         return None
     try:
@@ -140,7 +159,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return _suite(args, only)
 
     perturbation = parse_sets(args.set)
-    agent = build_agent(args.agent, args.model)
+    calibration = None if args.calibration is None else load_calibration(args.calibration)
+    agent = build_agent(args.agent, args.model, calibration)
     needed = needed_effector(agent)
     effector = args.effector or needed or "suction_cup"
     if needed is not None and effector != needed:
@@ -191,10 +211,15 @@ def _suite(args: argparse.Namespace, only: re.Pattern[str] | None) -> int:
         if needed not in (None, "suction_cup"):
             raise UsageError(f"--suite paper runs the suction cup; --agent {args.agent} needs the {needed} "
                              "(the suite's point-finger rows run it: --only 'point finger')")
+    calibration = None if args.calibration is None else load_calibration(args.calibration)
     report = run_paper_suite(args.agent, Path(args.out), args.episodes, args.seed, args.target_angle, only,
-                             not args.no_baselines, args.model, Path(args.json) if args.json else None)
+                             not args.no_baselines, args.model, Path(args.json) if args.json else None,
+                             calibration=calibration, calibration_label=None if calibration is None
+                             else args.calibration.name)
     print(report.comparison)
     print(report.table)
+    if report.calibration_table:
+        print(report.calibration_table)
     if report.baseline_table:
         print(report.baseline_table)
         print(report.baseline_comparison)
