@@ -35,7 +35,7 @@ from suction_gym.calibration.dataset import CalibrationDataset
 from suction_gym.config import ConfigError, from_dict, load_yaml
 from suction_gym.mechanics.contact import tool_wrench_to_contact
 from suction_gym.mechanics.cup_kinematics import CUP_NEUTRAL_LENGTH
-from suction_gym.sim.cup_law import CupLaw
+from suction_gym.sim.cup_law import CupLaw, resolve_cup_law
 from suction_gym.sim.effectors import SuctionCup
 from suction_gym.sim.scene import Scene
 from suction_gym.tasks import Task, TaskConfig, load_task_config, make_task
@@ -148,20 +148,20 @@ class CalibrationRig:
 
     Args:
         task_config: the preset whose cup, seal, sensor and timestep the rig uses.
-        cup_law: the simulated cup's force law (the environment's by default).
+        cup_law: the simulated cup's force law, or its file (the environment's by default).
         config: sampling and procedure settings.
     """
 
     def __init__(
         self,
         task_config: str | TaskConfig = "light",
-        cup_law: CupLaw | None = None,
+        cup_law: CupLaw | str | Path | None = None,
         config: RigConfig | None = None,
     ) -> None:
         self.task_config = load_task_config(task_config)
         self.config = config or RigConfig()
         self.task: Task = make_task(self.task_config)
-        self.cup_law = cup_law or CupLaw.default()
+        self.cup_law = resolve_cup_law(cup_law)
         self.cup = SuctionCup(self.task_config, self.task, self.cup_law)
         #: the rig's simulated truth: the pad on the table, the cup, the seal and the F/T sensor
         self.scene = Scene(self.task_config, self.task, self.cup, rig=True, rig_point=tuple(self.config.rig_point),

@@ -1,13 +1,19 @@
-"""Fit the simulated cup's force-deformation law to the real data (:mod:`suction_gym.sim.cup_law_fit`).
+"""Fit the simulated cup's force-deformation law to a calibration data set (:mod:`suction_gym.sim.cup_law_fit`).
+
+The data are the real cup's by default (``real_cup_calibration.json``, found as the
+README's Data section says) or any calibration data set (``--data``): a ``.npz`` of
+``scripts/calibrate.py`` from the simulated or the real rig, or a file in the real rig's
+JSON layout. ``gym.make("suction_gym/BlockTilt-v0", cup_law=PATH)`` then simulates that cup.
 
 Prints the hold-out tables (a random 20 % and every third compression level held out;
 against the measured wrenches and against them less the calibration rig's share) beside
 a global affine fit and a local k-NN fit, the rig's session offsets and torque lever,
-refits on all data and writes the law's JSON to ``--output``
-(default ``outputs/cup_law/cup_law_params.json``); ``--ship`` replaces the law the
-package ships (``suction_gym/sim/cup_law_params.json``) instead.
+refits on all data and writes the law's JSON to ``--out``
+(default ``outputs/cup_law/cup_law_params.json``); only ``--ship`` replaces the law the
+package ships (``suction_gym/sim/cup_law_params.json``), and ``--out`` naming that file
+without ``--ship`` is refused.
 
-    python scripts/fit_cup_law.py [--data PATH] [--output PATH | --ship] [--budget 28] [--compare-previous]
+    python scripts/fit_cup_law.py [--data PATH] [--out PATH | --ship] [--budget 28] [--compare-previous]
                                   [--dry-run]
 """
 
@@ -20,7 +26,8 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from suction_gym.calibration.real_data import default_real_data_path, load_real_calibration, real_data_missing_message
+from suction_gym.calibration.dataset import load_calibration
+from suction_gym.calibration.real_data import default_real_data_path, real_data_missing_message
 from suction_gym.cli import UsageError, run
 from suction_gym.sim.cup_law import DEFAULT_PARAMS_PATH, JOINT_ORDER
 from suction_gym.sim.cup_law_fit import AXES, fit_cup_law
@@ -32,9 +39,12 @@ def parser() -> argparse.ArgumentParser:
     """The command line's options."""
     p = argparse.ArgumentParser(prog="fit_cup_law", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--data", type=Path, default=None, help="real calibration file (default: found)")
+    p.add_argument("--data", type=Path, default=None,
+                   help="calibration data: a .npz of scripts/calibrate.py or the real rig's JSON layout "
+                        "(default: the real cup's file, found)")
     where = p.add_mutually_exclusive_group()
-    where.add_argument("--output", type=Path, default=None, help=f"law JSON to write (default {DEFAULT_OUTPUT})")
+    where.add_argument("--out", "--output", dest="output", type=Path, default=None,
+                       help=f"law JSON to write (default {DEFAULT_OUTPUT})")
     where.add_argument("--ship", action="store_true", help="replace the package's law (cup_law_params.json)")
     p.add_argument("--budget", type=int, default=28, help="maximum number of dead-band tendons")
     p.add_argument("--seed", type=int, default=0, help="seed of the random hold-out")
@@ -55,13 +65,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     path = args.data or default_real_data_path()
     if path is None:
         raise UsageError(f"{real_data_missing_message()}; or pass --data FILE")
-    try:
-        X, W = load_real_calibration(path)
-    except ValueError as error:  # the file is missing, not JSON, or not a calibration data set
-        raise UsageError(str(error)) from error
+    if args.output is not None and not args.ship and args.output.resolve() == DEFAULT_PARAMS_PATH.resolve():
+        raise UsageError(f"--out {args.output} is the law the package ships; replace it with --ship only")
+    dataset = load_calibration(path)  # a missing or malformed file is a CalibrationDataError: one line
+    X, W = dataset.X, dataset.W
     record = {
         "command": " ".join(["python scripts/fit_cup_law.py", *(sys.argv[1:] if argv is None else argv)]),
         "data_file": Path(path).name,
+        "data_source": dataset.metadata.get("source", "unknown"),
         "data_sha256": hashlib.sha256(Path(path).read_bytes()).hexdigest(),
     }
     report = fit_cup_law(X, W, args.budget, args.holdout, args.seed, record, args.compare_previous)

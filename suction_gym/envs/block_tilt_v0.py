@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 from collections.abc import Mapping
 from typing import Any
 
@@ -16,7 +17,7 @@ from numpy.typing import NDArray
 from suction_gym.config import ConfigError, from_dict
 from suction_gym.perturbations import make_perturbation, sample_perturbation, validate_ranges
 from suction_gym.rendering import check_render_mode
-from suction_gym.sim.cup_law import CupLaw
+from suction_gym.sim.cup_law import CupLaw, resolve_cup_law
 from suction_gym.sim.effectors import make_effector
 from suction_gym.sim.scene import Scene
 from suction_gym.spaces import OBS_SLICES, OBSERVATION_SIZE, checked_action, observation_space
@@ -173,7 +174,8 @@ class BlockTiltEnv(MujocoEnv):
     | `width`, `height`  | 640, 480  | render size, pixels                                     |
     | `camera_name`      | "front"   | the model's camera for "rgb_array" / "depth_array"; None: the free |
     |                    |           | camera of `DEFAULT_CAMERA_CONFIG` ("human" always uses it) |
-    | `cup_law`          | None      | the simulated cup's force-deformation law, a `suction_gym.sim.cup_law.CupLaw`; |
+    | `cup_law`          | None      | the simulated cup's force-deformation law, a `suction_gym.sim.cup_law.CupLaw` |
+    |                    |           | or a law file's path (`scripts/fit_cup_law.py --out`); |
     |                    |           | None: the law fitted to the real cup (`CupLaw.default()`) |
 
     Unknown arguments and unknown keys of `perturbation` / `randomize` raise an error
@@ -209,7 +211,7 @@ class BlockTiltEnv(MujocoEnv):
         width: int = 640,
         height: int = 480,
         camera_name: str | None = "front",
-        cup_law: CupLaw | None = None,
+        cup_law: CupLaw | str | os.PathLike[str] | None = None,
         effector: str = "suction_cup",
         finger_friction: float | None = None,
         start: Mapping[str, Any] | None = None,
@@ -230,7 +232,7 @@ class BlockTiltEnv(MujocoEnv):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']}, got {render_mode!r}")
         check_render_mode(render_mode)  # a display for "human", else EGL/OSMesa chosen before the renderer loads
-        self.cup_law = cup_law or CupLaw.default()
+        self.cup_law = resolve_cup_law(cup_law)
         effector_object = make_effector(self.task.effector, self.config, self.task,
                                         cup_law=self.cup_law if self.task.effector == "suction_cup" else None)
         #: the simulated truth: model, data, ids, effector, sensor and their accessors

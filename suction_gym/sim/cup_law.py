@@ -277,6 +277,30 @@ class CupLaw:
         return names
 
 
+def resolve_cup_law(cup_law: CupLaw | str | os.PathLike[str] | None) -> CupLaw:
+    """A cup law given as a :class:`CupLaw`, a law file (JSON of ``scripts/fit_cup_law.py``) or None (the shipped law).
+
+    Raises:
+        ConfigError: the file is missing or not a cup law (the message names it), or the
+            value is of another type.
+    """
+    from suction_gym.config import ConfigError
+
+    if cup_law is None:
+        return CupLaw.default()
+    if isinstance(cup_law, CupLaw):
+        return cup_law
+    if isinstance(cup_law, (str, os.PathLike)):
+        path = Path(cup_law)
+        if not path.is_file():
+            raise ConfigError(f"cup_law: {str(path)!r} is not a file (a law JSON written by scripts/fit_cup_law.py)")
+        try:
+            return CupLaw.from_json(path)
+        except ValueError as error:
+            raise ConfigError(f"cup_law: {error}") from error
+    raise ConfigError(f"cup_law must be a CupLaw, a law file's path or None, got {type(cup_law).__name__}")
+
+
 def holdout_split(
     n: int, fraction: float = 0.2, seed: int = 0
 ) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
