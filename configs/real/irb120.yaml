@@ -1,7 +1,10 @@
 # A template for the paper's physical rig: ABB IRB 120 (IRC5, RobotWare 6) with EGM and
 # RWS, an ATI mini-40 on a Net F/T box, the vacuum valve on a digital output.
-# Fill in the addresses and calibrations of your rig; SI units unless a key says otherwise.
-# Start with `dry_run: true` (connects and observes, never moves or switches anything).
+# Copy it, fill in the addresses (the <...> placeholders: until then the env refuses to
+# connect and names the keys) and the calibrations of your rig; SI units unless a key says
+# otherwise. It starts with `dry_run: true`: the env connects and observes (EGM feedback,
+# F/T records, RWS states), never moves the robot or switches motors, RAPID or the vacuum.
+# Set it false only after a dry run (README, "The real rig: a runbook").
 #
 # Controller side (RobotStudio / the teach pendant), once:
 #   - UDPUC device "EGMsensor": remote address = this PC, remote port = egm.port;
@@ -19,19 +22,19 @@ log_dir: outputs/real_logs
 egm_from_task: [0.40, 0.0, 0.05, 1.0, 0.0, 0.0, 0.0]   # calibrate: task frame in EGM's frame
 
 egm:
-  host: 192.168.125.2             # this PC's address on the controller's network (not 0.0.0.0)
+  host: "<this PC's address on the controller's network>"   # not 0.0.0.0
   port: 6510
-  controller_host: 192.168.125.1  # EgmRobot accepted from the controller only
+  controller_host: "<the controller's address>"            # EgmRobot accepted from it only (ABB: 192.168.125.1)
   realtime_priority: 10
 
 netft:
-  host: 192.168.1.1
+  host: "<the Net F/T box's address>"                       # ATI's default: 192.168.1.1
   rdt_port: 49152
-  local_host: 192.168.1.2         # this PC's address on the F/T box's network
+  local_host: "<this PC's address on the F/T box's network>"
   http_port: 80                   # counts per unit from /netftapi2.xml
 
 rws:
-  host: 192.168.125.1
+  host: "<the controller's address>"
   version: 6                      # 6: HTTP + Digest ("Default User"); 7: HTTPS + Basic
   timeout: 2.0
   vacuum_signal: Local/DRV_1/DO_VACUUM

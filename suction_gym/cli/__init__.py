@@ -19,6 +19,7 @@ from tqdm import tqdm
 
 from suction_gym.calibration.dataset import CalibrationDataError
 from suction_gym.config import ConfigError
+from suction_gym.hardware.first_contact import RigUnreachableError
 
 #: The exit status of a run stopped by a user error (argparse's, for a bad option).
 USAGE_EXIT = 2
@@ -30,7 +31,7 @@ class UsageError(ValueError):
 
 #: What a user can cause by what they type or point at: one line, no traceback.
 USER_ERRORS: tuple[type[BaseException], ...] = (UsageError, ConfigError, CalibrationDataError, FileNotFoundError,
-                                                IsADirectoryError, NotADirectoryError)
+                                                IsADirectoryError, NotADirectoryError, RigUnreachableError)
 
 
 def run(main: Callable[[Sequence[str] | None], int], argv: Sequence[str] | None = None,

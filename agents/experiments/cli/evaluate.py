@@ -26,6 +26,7 @@ scenarios are run a second time on the given data, with a table of the two side 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import re
 from collections.abc import Sequence
@@ -39,6 +40,8 @@ from agents.registry import AGENTS, make_agent
 from suction_gym.calibration.dataset import load_calibration
 from suction_gym.cli import UsageError, parse_sets, progress_bar, run
 from suction_gym.evaluation import markdown_table, run_episodes, strip_traces, summarise_episodes
+from suction_gym.hardware.config import load_rig_config
+from suction_gym.hardware.first_contact import explained_connection_errors
 
 DEFAULT_AGENT = "qp"
 DEFAULT_RIG = "twin"
@@ -170,7 +173,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         if effector != "suction_cup":
             raise UsageError(f"--env real carries the suction cup; --agent {args.agent} needs --effector {effector}")
         rig = args.config or DEFAULT_RIG
-        env, twin = make_real_env(rig, args.twin, agent)
+        with explained_connection_errors(load_rig_config(rig)):
+            env, twin = make_real_env(rig, args.twin, agent)
         name = f"{args.agent}:real:{Path(rig).stem}"
     else:
         env = gym.make("suction_gym/BlockTilt-v0", task=args.task, finger_offset=args.finger_offset,
@@ -180,7 +184,9 @@ def main(argv: Sequence[str] | None = None) -> int:
             + "".join(f" {k}={v}" for k, v in perturbation.items())
     try:
         seeds = range(args.seed, args.seed + args.episodes)
-        with progress_bar(args.episodes, name, "episode") as bar:
+        with progress_bar(args.episodes, name, "episode") as bar, contextlib.ExitStack() as stack:
+            if args.env == "real":  # a rig that does not answer: which device, host and port, what to check
+                stack.enter_context(explained_connection_errors(env.unwrapped.rig))
             episodes = run_episodes(env, agent, seeds, bar=bar)
     finally:
         env.close()

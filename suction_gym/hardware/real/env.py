@@ -24,6 +24,7 @@ from suction_gym.hardware.drivers import egm_pb
 from suction_gym.hardware.drivers.egm import LEVEL_HOLD, LEVEL_NONE, LEVEL_RETREAT, EgmClient, EgmStatus
 from suction_gym.hardware.drivers.netft import NetFTClient, describe_status, fetch_calibration
 from suction_gym.hardware.drivers.rws import RwsClient, tls_context
+from suction_gym.hardware.first_contact import check_rig_addresses
 from suction_gym.hardware.geometry import (
     Pose,
     hemisphere,
@@ -134,6 +135,7 @@ class BlockTiltRealEnv(gym.Env):
         if render_mode is not None:
             raise ValueError(f"the real env does not render (render_mode={render_mode!r})")
         rig = load_rig_config(config, overrides)
+        check_rig_addresses(rig)  # a template's placeholders: refused before any socket opens
         self.rig = rig
         self.task_config = load_task_config(task or rig.task)
         self.task: Task = make_task(
