@@ -61,6 +61,9 @@ class Effector(ABC):
     contact_sensor: ClassVar[str]
     has_seal: ClassVar[bool] = False
     supports_pad: ClassVar[bool] = False
+    #: the effector acts between physics steps at a set-point jump (:meth:`begin_setpoint`): the
+    #: scene then steps in Python chunk by chunk instead of handing a whole period to MuJoCo
+    setpoint_hooks: ClassVar[bool] = False
 
     def __init__(self, config: TaskConfig, task: Task) -> None:
         self.config = config
@@ -147,6 +150,15 @@ class Effector(ABC):
         """Break the hold once its limits are exceeded (and set :attr:`seal_broke`); True when it broke now."""
         return False
 
+    def seal_exceeded(self, sensordata: Array) -> bool:
+        """Whether any row of recorded ``sensordata`` (steps x nsensordata) leaves the hold's limits.
+
+        The same test as :meth:`check_seal` on recorded rows, changing nothing: the scene
+        runs a period in one MuJoCo call and re-runs it chunk by chunk only when this says
+        that the seal broke within it. No hold: False.
+        """
+        return False
+
     # ------------------------------------------------------------------ truth
     def contact_wrench(self) -> Array:
         """Wrench the effector exerts on the object at its contact point, its own axes (Fz > 0 pushes).
@@ -200,8 +212,10 @@ class SuctionCup(Effector):
         self.limits = ring_seal_limits(config.seal.vacuum_force, config.cup.lip_radius, config.seal.friction)
         self._seal_A = np.asarray(self.limits.A)
         self._seal_b = np.asarray(self.limits.b)
-        # A W <= b with W = sensor + lip weight, folded: A_s s + A_z z <= b, z the lip's world z in lip axes
-        self._seal_A_weight = self._seal_A[:, :3] * self._lip_weight
+        # A W <= b with W = sensor + lip weight, folded: A_s s + A_z z <= b, z the lip's world z in lip axes;
+        # s and z are contiguous in sensordata (lip_force, lip_torque, lip_world_z): one product [A_s A_z] (s, z)
+        self._seal_A_signal = np.hstack([self._seal_A, self._seal_A[:, :3] * self._lip_weight])
+        self._seal_A_signal_t = np.ascontiguousarray(self._seal_A_signal.T)
 
     def add_to_spec(self, spec: mujoco.MjSpec, mount: mujoco.MjsBody) -> None:
         cup = self.config.cup
@@ -233,10 +247,21 @@ class SuctionCup(Effector):
 
     def add_sensors(self, spec: mujoco.MjSpec) -> None:
         add_wrench_sensors(spec, "lip", "lip_site")
+        # the world's z axis in the lip's axes (row 2 of the lip's xmat), right after the lip's wrench: the
+        # seal check reads one contiguous 9-vector, also from the sensordata MuJoCo records over a period
+        spec.add_sensor(name="lip_world_z", type=mujoco.mjtSensor.mjSENS_FRAMEZAXIS,
+                        objtype=mujoco.mjtObj.mjOBJ_XBODY, objname="world",
+                        reftype=mujoco.mjtObj.mjOBJ_XBODY, refname="cup_lip")
 
     def bind(self, scene: Scene) -> None:
         super().bind(scene)
         model = scene.model
+        adr = scene.ids.contact_sensor_adr
+        z_sensor = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SENSOR, "lip_world_z")
+        if int(model.sensor_adr[z_sensor]) != adr + 6:
+            raise RuntimeError("the lip's world-z sensor must follow its wrench sensors in sensordata")
+        self._seal_signal = scene.data.sensordata[adr:adr + 9]
+        self._seal_columns = slice(adr, adr + 9)
         self.seal_eq = scene.ids.seal_eq
         self.tendons = [
             i for i in range(model.ntendon)
@@ -282,11 +307,16 @@ class SuctionCup(Effector):
         eq_active, seal = self._eq_active, self.seal_eq
         if not eq_active[seal]:
             return False
-        if (self._seal_A @ self._contact + self._seal_A_weight @ self._world_z > self._seal_b).any():
+        if (self._seal_A_signal @ self._seal_signal > self._seal_b).any():
             eq_active[seal] = False
             self.seal_broke = True
             return True
         return False
+
+    def seal_exceeded(self, sensordata: Array) -> bool:
+        if not self._eq_active[self.seal_eq]:
+            return False
+        return bool((sensordata[:, self._seal_columns] @ self._seal_A_signal_t > self._seal_b).any())
 
     def sealed(self) -> bool:
         return bool(self._eq_active[self.seal_eq])
@@ -337,6 +367,7 @@ class PointFinger(Effector):
     body = "finger"
     joints = ("finger_sx", "finger_sy", "finger_sz")
     contact_sensor = "tip"
+    setpoint_hooks = True
 
     def add_to_spec(self, spec: mujoco.MjSpec, mount: mujoco.MjsBody) -> None:
         cup, finger = self.config.cup, self.config.finger

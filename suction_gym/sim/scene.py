@@ -18,6 +18,7 @@ import math
 
 import mujoco
 import numpy as np
+from mujoco import rollout as mj_rollout
 from numpy.typing import NDArray
 
 from suction_gym.config import ConfigError
@@ -40,6 +41,16 @@ class Scene:
         rig: build the calibration rig instead (pad on the table, no block).
         rig_point: the rig's pad position on the table, m (world).
         seal_check_every: physics steps between seal checks (the preset's by default).
+
+    Attributes:
+        stepping: (settable) how :meth:`move_wrist` and :meth:`run` step the physics. ``"rollout"``
+            (the default) hands a whole run of physics steps with its wrist set-points to
+            MuJoCo in one call (``mujoco.rollout``), checks the seal on the sensor values
+            MuJoCo recorded at the check steps, and re-runs the period chunk by chunk
+            only when the seal broke in it. ``"python"`` steps chunk by chunk in Python
+            (a set-point, ``mj_step`` of the chunk, a seal check). Both give bitwise the
+            same trajectory; an effector with set-point hooks (the point finger) always
+            steps chunk by chunk.
     """
 
     def __init__(
@@ -95,6 +106,8 @@ class Scene:
         self._mocap_quat = self.data.mocap_quat[mocap]
         self._quat_buffer = np.zeros(4)
         self._x_axis = np.array([1.0, 0.0, 0.0])
+        self.stepping = "rollout"
+        self._bind_rollout()
 
     def _plan_motion(self) -> None:
         """The wrist's set-points within one control period: (fraction of the motion, physics steps)."""
@@ -112,6 +125,89 @@ class Scene:
                                   f"{control.motion_profile!r}")
             self._motion_chunks.append((fraction, chunk))
         self._chunk_fractions = np.array([fraction for fraction, _ in self._motion_chunks])
+        # the same period as one MuJoCo rollout: the set-point of each physics step (the last one
+        # holds after the motion) and the steps after which the chunked loop checks the seal
+        rows: list[int] = []
+        checks: list[int] = []
+        done = 0
+        for k, (_, chunk) in enumerate(self._motion_chunks):
+            rows += [k] * chunk
+            done += chunk
+            if done % self.check_every == 0:
+                checks.append(done - 1)
+        rows += [len(self._motion_chunks) - 1] * (self.frame_skip - done)
+        checks += [step - 1 for step in self._run_checks(self.frame_skip - done, done)]
+        self._period_rows = np.array(rows, dtype=np.intp)
+        self._period_checks = np.array(checks, dtype=np.intp)
+
+    @property
+    def stepping(self) -> str:
+        """``"rollout"`` or ``"python"`` (see the class docstring)."""
+        return self._stepping
+
+    @stepping.setter
+    def stepping(self, value: str) -> None:
+        if value not in ("rollout", "python"):
+            raise ValueError(f"stepping must be 'rollout' or 'python', got {value!r}")
+        self._stepping = value
+
+    def _run_checks(self, n_steps: int, done: int) -> list[int]:
+        """The step counts (from the period's start) after which :meth:`run` checks the seal."""
+        checks = []
+        while n_steps > 0:
+            chunk = min(n_steps, self.check_every - done % self.check_every)
+            n_steps -= chunk
+            done += chunk
+            checks.append(done)
+        return checks
+
+    def _bind_rollout(self) -> None:
+        """Buffers for stepping a period in one ``mujoco.rollout`` call (:attr:`stepping`).
+
+        MuJoCo's rollout resets the data before it loads the start state, so the controls
+        carry everything of the user state the scene sets: the seal's ``eq_active`` and the
+        wrist's mocap pose, per physics step. Its warning counters are carried over by hand.
+        """
+        m, d = self.model, self.data
+        state = mujoco.mjtState
+        self._control_spec = int(state.mjSTATE_EQ_ACTIVE | state.mjSTATE_MOCAP_POS | state.mjSTATE_MOCAP_QUAT)
+        self._restart_spec = int(state.mjSTATE_INTEGRATION)
+        self._initial_spec = int(state.mjSTATE_FULLPHYSICS)
+        ncontrol = mujoco.mj_stateSize(m, self._control_spec)
+        pos = m.neq + 3 * self.ids.wrist_mocap
+        quat = m.neq + 3 * m.nmocap + 4 * self.ids.wrist_mocap
+        self._control_pos, self._control_quat = slice(pos, pos + 3), slice(quat, quat + 4)
+        self._setpoints = np.zeros((len(self._motion_chunks), ncontrol))
+        self._control = np.zeros((1, self.frame_skip, ncontrol))
+        self._initial = np.zeros((1, mujoco.mj_stateSize(m, self._initial_spec)))
+        self._warmstart = np.zeros((1, m.nv))
+        self._restart = np.zeros(mujoco.mj_stateSize(m, self._restart_spec))
+        self._recorded = np.zeros((1, self.frame_skip, m.nsensordata))
+        self._warning_number, self._warning_lastinfo = d.warning.number, d.warning.lastinfo
+        self._warnings = (np.zeros_like(self._warning_number), np.zeros_like(self._warning_lastinfo))
+        self._rollout_pool: mj_rollout.Rollout | None = None  # made on first use
+        self._models, self._datas = [m], [d]
+
+    def _rollout(self, control: Array, n_steps: int, recorded: Array) -> None:
+        """``n_steps`` physics steps in one MuJoCo call with per-step ``control`` (1 x n x ncontrol).
+
+        Records the sensor values after every step into ``recorded`` (1 x n x nsensordata)
+        and leaves the data as ``n_steps`` calls of ``mj_step`` would, bit for bit.
+        """
+        m, d = self.model, self.data
+        if self._rollout_pool is None:
+            self._rollout_pool = mj_rollout.Rollout(nthread=0)
+        mujoco.mj_getState(m, d, self._initial[0], self._initial_spec)
+        self._warmstart[0] = d.qacc_warmstart
+        number, lastinfo = self._warnings
+        np.copyto(lastinfo, self._warning_lastinfo)
+        np.copyto(number, self._warning_number)
+        self._rollout_pool.rollout_.rollout(self._models, self._datas, n_steps, self._control_spec, self._initial,
+                                            self._warmstart, control, None, recorded, None)
+        if number.any():  # the reset cleared earlier warnings: count them again, keep their info where none came
+            unchanged = self._warning_number == 0
+            self._warning_number += number
+            self._warning_lastinfo[unchanged] = lastinfo[unchanged]
 
     # ------------------------------------------------------------------ perturbations (the modders)
     def apply(self, perturbation: Perturbation) -> None:
@@ -302,6 +398,23 @@ class Scene:
 
         ``done``: physics steps already run in this period (keeps the checks on their grid).
         """
+        if n_steps <= 0:
+            return
+        if self.stepping == "rollout" and not self.effector.setpoint_hooks:
+            m, d = self.model, self.data
+            mujoco.mj_getState(m, d, self._restart, self._restart_spec)
+            control = np.empty((1, n_steps, self._control.shape[2]))
+            mujoco.mj_getState(m, d, control[0, 0], self._control_spec)
+            control[0, 1:] = control[0, 0]
+            recorded = np.empty((1, n_steps, m.nsensordata))
+            self._rollout(control, n_steps, recorded)
+            checks = np.array(self._run_checks(n_steps, done), dtype=np.intp) - done - 1
+            if not self.effector.seal_exceeded(recorded[0, checks]):
+                return
+            mujoco.mj_setState(m, d, self._restart, self._restart_spec)  # the seal broke: again, chunk by chunk
+        self._run_chunked(n_steps, done)
+
+    def _run_chunked(self, n_steps: int, done: int) -> None:
         check_every, check_seal = self.check_every, self.effector.check_seal
         model, data = self.model, self.data
         while n_steps > 0:
@@ -319,13 +432,37 @@ class Scene:
         keeps the tilt quasi-static as the paper assumes. The set-point is updated every
         ``interpolate_every`` physics steps (the effector's: 10 ms for the cup), smooth
         for the cup and cheap enough that the environment adds little over raw physics.
+        The whole period is one MuJoCo call unless :attr:`stepping` says otherwise.
         """
-        model, d = self.model, self.data
         mocap_pos, mocap_quat = self._mocap_pos, self._mocap_quat
         start_quat = mocap_quat.copy()
         positions = mocap_pos + self._chunk_fractions[:, None] * delta_position
         angle = math.sqrt(float(delta_rotvec @ delta_rotvec))
         axis = delta_rotvec / angle if angle > 0 else self._x_axis
+        if self.stepping != "rollout" or self.effector.setpoint_hooks:
+            self._move_wrist_chunked(positions, axis, angle, start_quat)
+            return
+        m, d = self.model, self.data
+        mujoco.mj_getState(m, d, self._restart, self._restart_spec)
+        setpoints = self._setpoints
+        mujoco.mj_getState(m, d, setpoints[0], self._control_spec)
+        setpoints[1:] = setpoints[0]
+        setpoints[:, self._control_pos] = positions
+        quat_step, quat_column = self._quat_buffer, self._control_quat
+        for row, (fraction, _) in zip(setpoints, self._motion_chunks, strict=True):
+            mujoco.mju_axisAngle2Quat(quat_step, axis, fraction * angle)
+            mujoco.mju_mulQuat(row[quat_column], quat_step, start_quat)
+        np.take(setpoints, self._period_rows, axis=0, out=self._control[0])
+        recorded = self._recorded
+        self._rollout(self._control, self.frame_skip, recorded)
+        if self.effector.seal_exceeded(recorded[0, self._period_checks]):  # the seal broke: again, chunk by chunk
+            mujoco.mj_setState(m, d, self._restart, self._restart_spec)
+            self._move_wrist_chunked(positions, axis, angle, start_quat)
+
+    def _move_wrist_chunked(self, positions: Array, axis: Array, angle: float, start_quat: Array) -> None:
+        """The period in Python, chunk by chunk: a set-point, ``mj_step`` of the chunk, a seal check."""
+        model, d = self.model, self.data
+        mocap_pos, mocap_quat = self._mocap_pos, self._mocap_quat
         quat_step = self._quat_buffer
         effector = self.effector
         check_every, check_seal = self.check_every, effector.check_seal
@@ -340,7 +477,7 @@ class Scene:
             done += chunk
             if done % check_every == 0:
                 check_seal()
-        self.run(self.frame_skip - done, done)
+        self._run_chunked(self.frame_skip - done, done)
 
     # ------------------------------------------------------------------ frames
     def task_to_world_quat(self, quat_task: Array) -> Array:

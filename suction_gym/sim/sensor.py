@@ -32,6 +32,8 @@ class ForceTorqueSensor:
                  + cup.lip_mass * (cup.adaptor_length + cup.neutral_length - 0.0015)) / self._mass
         self._com = np.array([0.0, 0.0, com_z])
         self._gravity = np.array([0.0, 0.0, -config.gravity])
+        self._weight_z = float(self._mass * self._gravity[2])  # N along world z
+        self._com_z = float(com_z)
         self._default_std = np.array([config.sensor.force_noise_std] * 3 + [config.sensor.torque_noise_std] * 3)
         self._default_bias = np.asarray(config.sensor.bias, dtype=np.float64)
         self._std = self._default_std.copy()
@@ -58,17 +60,21 @@ class ForceTorqueSensor:
         adr = ids.ft_sensor_adr
         # MuJoCo reports the wrench the wrist exerts on the mount subtree; the cup's wrench on
         # the robot is its negative.
-        wrench = -data.sensordata[adr:adr + 6]
-        world_from_tool = data.xmat[ids.mount_body].reshape(3, 3)
-        weight = world_from_tool.T @ (self._mass * self._gravity)  # the weight's pull on the robot
-        compensated = wrench.copy()
+        compensated = -data.sensordata[adr:adr + 6]
+        # the weight's pull on the robot in the tool frame, world_from_tool.T @ (m g): gravity is along world z,
+        # so it is m g times the tool frame's row 2 (bitwise the same product, without the 3 x 3 one)
+        weight = data.xmat[ids.mount_body, 6:9] * self._weight_z
         compensated[:3] -= weight
         # torque of the weight about the tool origin, com x weight with com = (0, 0, z)
-        z = self._com[2]
-        compensated[3] += z * weight[1]
-        compensated[4] -= z * weight[0]
+        wx, wy, _ = weight.tolist()
+        z = self._com_z
+        compensated[3] += z * wy
+        compensated[4] -= z * wx
         return compensated
 
     def read(self, data: mujoco.MjData, ids: SceneIds, rng: np.random.Generator) -> NDArray[np.float64]:
         """One reading: compensated wrench plus bias plus noise."""
-        return self.true_wrench(data, ids) + self._bias + rng.normal(0.0, 1.0, 6) * self._std
+        reading = self.true_wrench(data, ids)
+        reading += self._bias
+        reading += rng.normal(0.0, 1.0, 6) * self._std
+        return reading
