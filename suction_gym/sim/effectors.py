@@ -84,6 +84,17 @@ class Effector(ABC):
     def add_sensors(self, spec: mujoco.MjSpec) -> None:
         """Add the contact wrench sensors (after the F/T sensor: the model's sensor order)."""
 
+    def add_step_sensors(self, spec: mujoco.MjSpec) -> None:
+        """Add the sensors :meth:`seal_exceeded` reads from a recorded period (the environment's scene only).
+
+        Nothing by default. The calibration rig's scene is built without them: its model,
+        and with it the fingerprint its cached data sets are keyed on, stays as it was.
+        """
+        return None
+
+    #: :meth:`seal_exceeded` can judge recorded sensor rows (the step sensors are in the model)
+    records_seal: bool = True
+
     def bind(self, scene: Scene) -> None:
         """Look up what the effector reads every step, once the model is compiled."""
         self.scene = scene
@@ -153,9 +164,9 @@ class Effector(ABC):
     def seal_exceeded(self, sensordata: Array) -> bool:
         """Whether any row of recorded ``sensordata`` (steps x nsensordata) leaves the hold's limits.
 
-        The same test as :meth:`check_seal` on recorded rows, changing nothing: the scene
-        runs a period in one MuJoCo call and re-runs it chunk by chunk only when this says
-        that the seal broke within it. No hold: False.
+        The same test as :meth:`check_seal` on recorded rows (batched: equal to rounding),
+        changing nothing: the scene runs a period in one MuJoCo call and re-runs it chunk
+        by chunk only when this says that the seal broke within it. No hold: False.
         """
         return False
 
@@ -212,10 +223,10 @@ class SuctionCup(Effector):
         self.limits = ring_seal_limits(config.seal.vacuum_force, config.cup.lip_radius, config.seal.friction)
         self._seal_A = np.asarray(self.limits.A)
         self._seal_b = np.asarray(self.limits.b)
-        # A W <= b with W = sensor + lip weight, folded: A_s s + A_z z <= b, z the lip's world z in lip axes;
-        # s and z are contiguous in sensordata (lip_force, lip_torque, lip_world_z): one product [A_s A_z] (s, z)
-        self._seal_A_signal = np.hstack([self._seal_A, self._seal_A[:, :3] * self._lip_weight])
-        self._seal_A_signal_t = np.ascontiguousarray(self._seal_A_signal.T)
+        # A W <= b with W = sensor + lip weight, folded: A_s s + A_z z <= b, z the lip's world z in lip axes
+        self._seal_A_weight = self._seal_A[:, :3] * self._lip_weight
+        self._seal_A_t = np.ascontiguousarray(self._seal_A.T)  # the same, on rows of recorded sensors
+        self._seal_A_weight_t = np.ascontiguousarray(self._seal_A_weight.T)
 
     def add_to_spec(self, spec: mujoco.MjSpec, mount: mujoco.MjsBody) -> None:
         cup = self.config.cup
@@ -247,8 +258,10 @@ class SuctionCup(Effector):
 
     def add_sensors(self, spec: mujoco.MjSpec) -> None:
         add_wrench_sensors(spec, "lip", "lip_site")
-        # the world's z axis in the lip's axes (row 2 of the lip's xmat), right after the lip's wrench: the
-        # seal check reads one contiguous 9-vector, also from the sensordata MuJoCo records over a period
+
+    def add_step_sensors(self, spec: mujoco.MjSpec) -> None:
+        # the world's z axis in the lip's axes (row 2 of the lip's xmat, the same numbers), right after the
+        # lip's wrench: what the seal check reads, also in the sensordata MuJoCo records over a period
         spec.add_sensor(name="lip_world_z", type=mujoco.mjtSensor.mjSENS_FRAMEZAXIS,
                         objtype=mujoco.mjtObj.mjOBJ_XBODY, objname="world",
                         reftype=mujoco.mjtObj.mjOBJ_XBODY, refname="cup_lip")
@@ -258,10 +271,10 @@ class SuctionCup(Effector):
         model = scene.model
         adr = scene.ids.contact_sensor_adr
         z_sensor = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SENSOR, "lip_world_z")
-        if int(model.sensor_adr[z_sensor]) != adr + 6:
+        self.records_seal = z_sensor >= 0
+        if self.records_seal and int(model.sensor_adr[z_sensor]) != adr + 6:
             raise RuntimeError("the lip's world-z sensor must follow its wrench sensors in sensordata")
-        self._seal_signal = scene.data.sensordata[adr:adr + 9]
-        self._seal_columns = slice(adr, adr + 9)
+        self._seal_wrench_columns, self._seal_z_columns = slice(adr, adr + 6), slice(adr + 6, adr + 9)
         self.seal_eq = scene.ids.seal_eq
         self.tendons = [
             i for i in range(model.ntendon)
@@ -307,7 +320,7 @@ class SuctionCup(Effector):
         eq_active, seal = self._eq_active, self.seal_eq
         if not eq_active[seal]:
             return False
-        if (self._seal_A_signal @ self._seal_signal > self._seal_b).any():
+        if (self._seal_A @ self._contact + self._seal_A_weight @ self._world_z > self._seal_b).any():
             eq_active[seal] = False
             self.seal_broke = True
             return True
@@ -316,7 +329,9 @@ class SuctionCup(Effector):
     def seal_exceeded(self, sensordata: Array) -> bool:
         if not self._eq_active[self.seal_eq]:
             return False
-        return bool((sensordata[:, self._seal_columns] @ self._seal_A_signal_t > self._seal_b).any())
+        margin = sensordata[:, self._seal_wrench_columns] @ self._seal_A_t
+        margin += sensordata[:, self._seal_z_columns] @ self._seal_A_weight_t
+        return bool((margin > self._seal_b).any())
 
     def sealed(self) -> bool:
         return bool(self._eq_active[self.seal_eq])

@@ -184,4 +184,6 @@ def build_spec(
     effector.add_to_spec(spec, mount)
     add_wrench_sensors(spec, "ft", "ft_site")
     effector.add_sensors(spec)
+    if not rig:  # the rig's model (its data sets' cache key) stays without the stepping's sensors
+        effector.add_step_sensors(spec)
     return spec

@@ -49,8 +49,10 @@ class Scene:
             MuJoCo recorded at the check steps, and re-runs the period chunk by chunk
             only when the seal broke in it. ``"python"`` steps chunk by chunk in Python
             (a set-point, ``mj_step`` of the chunk, a seal check). Both give bitwise the
-            same trajectory; an effector with set-point hooks (the point finger) always
-            steps chunk by chunk.
+            same trajectory (the one-call check is the same test batched, equal to
+            rounding: only a check within rounding of the seal's limit could tell them
+            apart). An effector with set-point hooks (the point finger) and the
+            calibration rig's scene always step chunk by chunk.
     """
 
     def __init__(
@@ -150,6 +152,10 @@ class Scene:
         if value not in ("rollout", "python"):
             raise ValueError(f"stepping must be 'rollout' or 'python', got {value!r}")
         self._stepping = value
+
+    def _steps_in_one_call(self) -> bool:
+        effector = self.effector
+        return self._stepping == "rollout" and not effector.setpoint_hooks and effector.records_seal
 
     def _run_checks(self, n_steps: int, done: int) -> list[int]:
         """The step counts (from the period's start) after which :meth:`run` checks the seal."""
@@ -400,7 +406,7 @@ class Scene:
         """
         if n_steps <= 0:
             return
-        if self.stepping == "rollout" and not self.effector.setpoint_hooks:
+        if self._steps_in_one_call():
             m, d = self.model, self.data
             mujoco.mj_getState(m, d, self._restart, self._restart_spec)
             control = np.empty((1, n_steps, self._control.shape[2]))
@@ -439,7 +445,7 @@ class Scene:
         positions = mocap_pos + self._chunk_fractions[:, None] * delta_position
         angle = math.sqrt(float(delta_rotvec @ delta_rotvec))
         axis = delta_rotvec / angle if angle > 0 else self._x_axis
-        if self.stepping != "rollout" or self.effector.setpoint_hooks:
+        if not self._steps_in_one_call():
             self._move_wrist_chunked(positions, axis, angle, start_quat)
             return
         m, d = self.model, self.data
