@@ -15,7 +15,8 @@ Two tables, every figure measured interleaved with the others (the machine is sh
 * **throughput**: env steps per second, resets included, as
   ``gymnasium.utils.performance.benchmark_step`` counts them, for BlockTilt-v0 and for
   Gymnasium's ``Pusher-v5`` (also 50 ms of simulated time per step), and for
-  BlockTilt-v0 at other physics timesteps given by ``--timestep``.
+  BlockTilt-v0 at other physics timesteps given by ``--timestep`` (set-points and
+  seal checks kept at the preset's times, e.g. every 10 ms).
 
 Times are the thread's CPU time (``time.thread_time``): waiting for a core shared with
 other processes is not counted; cache and memory contention still is. Each repeat
@@ -45,8 +46,12 @@ def _config(args: argparse.Namespace, timestep: float | None = None) -> TaskConf
         changes["interpolate_every"] = args.interpolate_every
     if args.seal_check_every:
         changes["seal_check_every"] = args.seal_check_every
-    if timestep is not None:
+    if timestep is not None:  # the same set-point and seal-check times (s) at another physics timestep
+        control = config.control
         changes["timestep"] = timestep
+        for key in ("interpolate_every", "seal_check_every"):
+            seconds = changes.get(key, getattr(control, key)) * control.timestep
+            changes[key] = max(1, round(seconds / timestep))
     return dataclasses.replace(config, control=dataclasses.replace(config.control, **changes))
 
 
