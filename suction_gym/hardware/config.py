@@ -111,6 +111,10 @@ class TwinFaultConfig:
     rws_delay: float = 0.0  # s before every RWS answer
     wrench_offset: tuple[float, ...] = (0.0,) * 6  # added to the true wrench (tool frame), e.g. to trip limits
     feedback_offset: tuple[float, ...] = (0.0, 0.0, 0.0)  # m added to the EGM feedback position (EGM frame)
+    # calibration faults (suction_gym.calibration.real_rig): the one-shot ones clear themselves once applied
+    seal_loss: bool = False  # one-shot: the seal lets go at the next cycle (a leak, a torn lip)
+    cup_slip: tuple[float, ...] = (0.0, 0.0, 0.0)  # one-shot: the lip slides this far on its seat (m, pad frame)
+    ft_drift: tuple[float, ...] = (0.0,) * 6  # an offset growing this fast from when it is set (N/s, N m/s, tool)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -134,6 +138,7 @@ class TwinConfig:
     robot_max_speed: float = 0.25  # m/s
     robot_max_angular_speed: float = 2.0  # rad/s
     seal_engage_distance: float = 0.0005  # m: the vacuum seals when the lip is this close to its seat
+    seal_signal: str | None = None  # a digital input that reads 1 while the cup is sealed (a vacuum switch)
     motors_on: bool = False
     rapid_running: bool = False
     vacuum_on: bool = True

@@ -4,7 +4,10 @@
 fields are written once, there) and swaps it whole on every change, so a device thread
 reading ``faults.egm_loss`` never sees half an update. :class:`FaultyLink` is one
 device's UDP sending side: loss, garbage, reordering and delay, in that order, on
-every datagram it emits, and a log of what actually left.
+every datagram it emits, and a log of what actually left. The calibration faults
+(``seal_loss``, ``cup_slip``: one-shot, cleared once applied; ``ft_drift``) act in the
+scene (:meth:`~suction_gym.hardware.twin.robot.TwinRobot._apply_calibration_faults`) and in
+the F/T box's reading (:meth:`~suction_gym.hardware.twin.netft_box.NetFTBox.sensor_wrench`).
 """
 
 from __future__ import annotations

@@ -73,6 +73,7 @@ class NetFTBox:
         self.streaming = False
         self._once_done: object | None = None  # the faults whose rdt_status_once was sent
         self.sent = self.malformed = 0
+        self._drift: tuple[tuple[float, ...], float] = ((0.0,) * 6, 0.0)  # the sensor drift's rate, since when
         self.commands: list[int] = []
 
     def close(self) -> None:
@@ -82,6 +83,11 @@ class NetFTBox:
     def sensor_wrench(self) -> np.ndarray:
         """The box's reading now (sensor frame, SI): raw wrench, offset and noise, before its bias."""
         tool = self.robot.tool_wrench() + np.asarray(self.faults.wrench_offset, dtype=np.float64)
+        drift = self.faults.ft_drift
+        if drift != self._drift[0]:  # a new drift rate: it grows from now
+            self._drift = (drift, time.monotonic())
+        if any(drift):
+            tool = tool + np.asarray(drift, dtype=np.float64) * (time.monotonic() - self._drift[1])
         force = self._sensor_R.T @ tool[:3]
         torque = self._sensor_R.T @ (tool[3:] - np.cross(self._sensor_p, tool[:3]))
         return np.concatenate([force, torque]) + self._offset + self.rng.normal(0.0, 1.0, 6) * self._noise_std

@@ -75,9 +75,16 @@ class TwinRobot:
         self.vacuum_active_value = int(rig.rws.vacuum_active_value)
         self.signals: dict[str, int] = {self.vacuum_signal: self.vacuum_active_value if cfg.vacuum_on
                                         else 1 - self.vacuum_active_value}
+        #: the vacuum switch's input (``twin.seal_signal``), read-only, 1 while sealed
+        self.seal_signal = signal_key(cfg.seal_signal) if cfg.seal_signal else None
+        #: the twin's live faults (the Twin sets them); the robot applies the calibration ones
+        self.faults: Any = None
+        self._seal_blocked = False  # a seal-loss fault: no re-sealing until the vacuum is cycled
         # the scene
         self._seat = self._lip_on_pad()  # engaged at reset
         self.data.eq_active[self.ids.seal_eq] = bool(cfg.vacuum_on)
+        self._nominal_seal_data = self.model.eq_data[self.ids.seal_eq].copy()
+        self._update_seal_signal()
         self._robot_p = self.data.mocap_pos[self.ids.wrist_mocap].copy()
         self._robot_q = self.data.mocap_quat[self.ids.wrist_mocap].copy()
         self._target_p, self._target_q = self._robot_p.copy(), self._robot_q.copy()
@@ -105,10 +112,13 @@ class TwinRobot:
         """Write a digital output; the vacuum valve off releases the seal at once."""
         if key not in self.signals:
             raise KeyError(f"no signal {key!r}")
+        if key == self.seal_signal:
+            raise KeyError(f"signal {key!r} is an input (the vacuum switch): it cannot be written")
         self.signals[key] = int(value)
         if key == self.vacuum_signal and not self.vacuum_on:
             with self.lock:
                 self.data.eq_active[self.ids.seal_eq] = False
+                self._seal_blocked = False  # the vacuum cycled: the cup can seal again
 
     # ------------------------------------------------------------------ motion and physics
     def set_target(self, position: Array, quat: Array) -> None:
@@ -139,9 +149,28 @@ class TwinRobot:
         scale = min(1.0, max_p / max(np.linalg.norm(dp), 1e-12), max_r / max(np.linalg.norm(dr), 1e-12))
         return self._robot_p + scale * dp, quat_normalize(quat_mul(rotvec_to_quat(scale * dr), self._robot_q))
 
+    def _apply_calibration_faults(self) -> None:
+        """The one-shot calibration faults: a seal that lets go, a lip that slides on its seat; then cleared."""
+        faults = self.faults
+        if faults is None:
+            return
+        if faults.seal_loss:
+            self.data.eq_active[self.ids.seal_eq] = False
+            self._seal_blocked = True
+            faults.update(seal_loss=False)
+        slip = np.asarray(faults.cup_slip, dtype=np.float64)
+        if slip.any():
+            self.model.eq_data[self.ids.seal_eq, 3:6] += slip  # the weld's relative position: the lip moved
+            faults.update(cup_slip=(0.0, 0.0, 0.0))
+
+    def _update_seal_signal(self) -> None:
+        if self.seal_signal is not None:
+            self.signals[self.seal_signal] = int(self.sealed)
+
     def _step_physics(self, new_p: Array, new_q: Array) -> None:
         """One EGM cycle of physics, the wrist moving linearly from its pose to the new one."""
         m, d, ids = self.model, self.data, self.ids
+        self._apply_calibration_faults()
         mocap = ids.wrist_mocap
         start_p, start_q = self._robot_p, self._robot_q
         moving = not (np.array_equal(new_p, start_p) and np.array_equal(new_q, start_q))
@@ -156,8 +185,9 @@ class TwinRobot:
             if self._steps % self._check_every == 0:
                 self.sim.scene.check_seal()
         self._robot_p, self._robot_q = new_p.copy(), new_q.copy()
-        if self.vacuum_on and not self.sealed:
+        if self.vacuum_on and not self.sealed and not self._seal_blocked:
             self._try_engage()
+        self._update_seal_signal()
         self._raw_tool = self._read_tool_wrench()
 
     def _read_tool_wrench(self) -> Array:
@@ -182,7 +212,9 @@ class TwinRobot:
     def reset_scene(self) -> None:
         """Put the block back flat on the table and the cup at rest, the wrist where it is."""
         with self.lock:
+            self.model.eq_data[self.ids.seal_eq] = self._nominal_seal_data  # a slipped lip back on its seat
             self.sim.scene.place(wrist=False, engage=False)
+            self._update_seal_signal()
 
     # ------------------------------------------------------------------ what the sensor and the tests see
     def tool_wrench(self) -> Array:

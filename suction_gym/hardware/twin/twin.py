@@ -61,6 +61,7 @@ class Twin:
         host = cfg.host
         self.faults = TwinFaults(cfg.faults)
         self.robot = TwinRobot(rig)
+        self.robot.faults = self.faults
         task = self.robot.task
         if cfg.egm_from_world is not None:
             egm_from_world = Pose.from_values(cfg.egm_from_world)
