@@ -69,7 +69,7 @@ def build_agent(name: str, model: str | None, calibration: Any = None) -> Any:
         raise UsageError(f"--agent {name}: {error}") from error
 
 
-def make_real_env(rig_name: str, twin: bool, agent: Any) -> tuple[gym.Env, Any]:
+def make_real_env(rig_name: str, twin: bool, agent: Any, dry_run: bool = False) -> tuple[gym.Env, Any]:
     """The real-hardware env for a rig config; with ``twin``, its loopback twin too.
 
     The block's angle in the real env's info comes from the agent's estimator when it has
@@ -77,7 +77,8 @@ def make_real_env(rig_name: str, twin: bool, agent: Any) -> tuple[gym.Env, Any]:
     """
     from suction_gym.hardware.config import load_rig_config
 
-    rig = load_rig_config(rig_name)
+    # a dry run switches nothing: the twin's controller starts as an operator leaves it (motors on, RAPID running)
+    rig = load_rig_config(rig_name, {"twin": {"motors_on": True, "rapid_running": True}} if twin and dry_run else None)
     server, overrides = None, None
     if twin:
         from suction_gym.hardware.twin import Twin
@@ -88,7 +89,8 @@ def make_real_env(rig_name: str, twin: bool, agent: Any) -> tuple[gym.Env, Any]:
     def estimator(obs: Any) -> float | None:
         return getattr(agent, "info", {}).get("estimated_angle")
 
-    env = gym.make("suction_gym/BlockTiltReal-v0", config=rig, overrides=overrides, angle_estimator=estimator)
+    env = gym.make("suction_gym/BlockTiltReal-v0", config=rig, overrides=overrides, angle_estimator=estimator,
+                   dry_run=True if dry_run else None)
     return env, server
 
 
@@ -121,6 +123,10 @@ def parser() -> argparse.ArgumentParser:
                    help=f"with --env real: rig preset name or a YAML path (default {DEFAULT_RIG})")
     p.add_argument("--twin", action="store_true",
                    help="with --env real: serve the rig's loopback digital twin in this process")
+    p.add_argument("--dry-run", action="store_true",
+                   help="with --env real: connect and observe, never move or switch anything (whatever the config)")
+    p.add_argument("--cup-law", type=Path, default=None, metavar="PATH",
+                   help="with --env sim: the simulated cup's law file (scripts/fit_cup_law.py --out)")
     p.add_argument("--suite", default=None, choices=["paper"],
                    help="run a scenario suite instead of one scenario (paper: Sec. 7.4's experiments)")
     p.add_argument("--only", default=None, metavar="REGEX",
@@ -134,8 +140,10 @@ def _check(args: argparse.Namespace) -> re.Pattern[str] | None:
     """Options that argparse cannot check alone; the compiled ``--only``."""
     if args.episodes < 1:
         raise UsageError(f"--episodes must be at least 1, got {args.episodes}")
-    if args.env != "real" and (args.config is not None or args.twin):
-        raise UsageError("--config and --twin apply to --env real only")
+    if args.env != "real" and (args.config is not None or args.twin or args.dry_run):
+        raise UsageError("--config, --twin and --dry-run apply to --env real only")
+    if args.env == "real" and args.cup_law is not None:
+        raise UsageError("--cup-law applies to --env sim only (a real rig has its own cup)")
     if args.suite is None and (args.only is not None or args.no_baselines):
         raise UsageError("--only and --no-baselines apply to --suite only")
     if args.suite is not None and args.env == "real":
@@ -174,12 +182,12 @@ def main(argv: Sequence[str] | None = None) -> int:
             raise UsageError(f"--env real carries the suction cup; --agent {args.agent} needs --effector {effector}")
         rig = args.config or DEFAULT_RIG
         with explained_connection_errors(load_rig_config(rig)):
-            env, twin = make_real_env(rig, args.twin, agent)
+            env, twin = make_real_env(rig, args.twin, agent, args.dry_run)
         name = f"{args.agent}:real:{Path(rig).stem}"
     else:
         env = gym.make("suction_gym/BlockTilt-v0", task=args.task, finger_offset=args.finger_offset,
                        tilt_direction=args.tilt_direction, target_angle_deg=args.target_angle,
-                       perturbation=perturbation, effector=effector)
+                       perturbation=perturbation, effector=effector, cup_law=args.cup_law)
         name = f"{args.agent}:{args.task}" + (f" {effector}" if effector != "suction_cup" else "") \
             + "".join(f" {k}={v}" for k, v in perturbation.items())
     try:
