@@ -109,6 +109,7 @@ def _real(args: argparse.Namespace) -> int:
         CalibrationAborted,
         RealRigCalibration,
         RealRigProcedure,
+        journal_path,
         twin_fixture_overrides,
     )
     from suction_gym.calibration.rig import RigConfig
@@ -147,6 +148,10 @@ def _real(args: argparse.Namespace) -> int:
                     dataset = run.collect(args.out, progress=not args.no_progress)
                 except CalibrationAborted as error:  # the rig's state, not a bug: one line, the journal kept
                     raise UsageError(f"calibration stopped: {error}") from error
+                except KeyboardInterrupt:  # the env has held and shut the rig down
+                    print(f"calibrate: interrupted; the samples so far are in {journal_path(args.out)}: run the "
+                          "same command to resume", file=sys.stderr)
+                    return 130
         finally:
             env.close()
     finally:
