@@ -105,6 +105,9 @@ def test_the_command_refuses_a_dry_run_rig_and_an_unconfirmed_run(capsys: pytest
 
 
 # ---------------------------------------------------------------------- against the twin
+# Real-time runs of the env against the twin: under load the env's motions can be lost (docs/safety.md, known
+# failure; the calibration's pose check then discards and stops), so they carry the realtime marker.
+@pytest.mark.realtime
 def test_calibration_through_the_hardware_stack_and_a_resume(twin: Twin, tmp_path: Path) -> None:
     """3 samples through the real env; stopped after the first attempt, the same run resumes without a loss."""
     out = tmp_path / "twin.npz"
@@ -142,8 +145,6 @@ def test_calibration_through_the_hardware_stack_and_a_resume(twin: Twin, tmp_pat
     assert np.all(error[:, :3] < 0.3) and np.all(error[:, 3:] < 0.01), error
 
 
-# Each fault needs a re-engagement (the env's full reset through the twin): under load its motions can be
-# lost (docs/safety.md, known failure), so these carry the realtime marker as the env's twin tests do.
 @pytest.mark.slow
 @pytest.mark.realtime
 @pytest.mark.parametrize(("fault", "value", "caught"), [
