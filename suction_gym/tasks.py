@@ -54,7 +54,7 @@ class CupConfig:
     # rigid end to lip with the bellows solid (docs/cup_law.md, "Compression stop"), m: beyond it the
     # rigid mount bears on the object through the collapsed rubber
     solid_length: float = 0.005
-    stop_solref: tuple[float, ...] = (0.002, 1.0)  # the stop: as stiff as the 1 ms timestep allows,
+    stop_solref: tuple[float, ...] = (0.002, 1.0)  # the stop: as stiff as 1 ms allows (the env: 2 dt),
     stop_solimp: tuple[float, ...] = (0.99, 0.9999, 0.0002, 0.5, 2.0)  # and hard: 0.15 mm past it at 1 kN
 
 
@@ -64,7 +64,7 @@ class SealConfig:
 
     vacuum_force: float = 12.0
     friction: float = 0.8
-    solref: tuple[float, ...] = (0.002, 1.0)  # as stiff as the 1 ms timestep allows
+    solref: tuple[float, ...] = (0.002, 1.0)  # as stiff as the rig's 1 ms allows; MuJoCo takes 2 dt = 4 ms in the env
     solimp: tuple[float, ...] = (0.95, 0.99, 0.001, 0.5, 2.0)
 
 
@@ -106,7 +106,7 @@ class FingerConfig:
     armature: float = 0.05  # kg, as the cup's slides: keeps the stiff spring stable at 1 ms
     solref: tuple[float, ...] = (0.004, 1.0)  # finger-block contact, as stiff as the block-table one
     solimp: tuple[float, ...] = (0.95, 0.99, 0.001, 0.5, 2.0)
-    interpolate_every: int = 1  # physics steps between wrist set-points while moving (the cup's: 10)
+    interpolate_every: int = 1  # physics steps between wrist set-points while moving (the cup's: 5)
 
 
 @dataclass(frozen=True)
@@ -120,14 +120,18 @@ class SensorConfig:
 
 @dataclass(frozen=True)
 class ControlConfig:
-    """Control timing and the per-step bounds of the wrist's twist increment."""
+    """Control timing and the per-step bounds of the wrist's twist increment.
 
-    timestep: float = 0.001
+    The physics ``timestep`` is 2 ms, the largest that keeps the behaviour of 1 ms
+    (``docs/simulation.md``, "The timestep"); set-points and seal checks every 10 ms.
+    """
+
+    timestep: float = 0.002
     period: float = 0.05
     motion_fraction: float = 1.0  # share of the period the wrist moves; then it holds
     motion_profile: str = "linear"  # "linear": constant velocity; "smoothstep": rest to rest
-    seal_check_every: int = 10  # physics steps between seal checks
-    interpolate_every: int = 10  # physics steps between wrist set-points while moving
+    seal_check_every: int = 5  # physics steps between seal checks (10 ms)
+    interpolate_every: int = 5  # physics steps between wrist set-points while moving (10 ms)
     max_step_translation: float = 0.005
     max_step_rotation: float = 0.1
     impratio: float = 10.0

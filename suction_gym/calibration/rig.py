@@ -147,7 +147,7 @@ class CalibrationRig:
     """A MuJoCo calibration rig for the task's cup (see the module docstring).
 
     Args:
-        task_config: the preset whose cup, seal, sensor and timestep the rig uses.
+        task_config: the preset whose cup, seal and sensor the rig uses (its timestep: 1 ms, ``RIG_TIMESTEP``).
         cup_law: the simulated cup's force law, or its file (the environment's by default).
         config: sampling and procedure settings.
     """

@@ -27,6 +27,11 @@ import numpy as np
 from suction_gym.sim.effectors import Effector, add_wrench_sensors
 from suction_gym.tasks import Task, TaskConfig
 
+#: The calibration rig's physics timestep, s, whatever the task's: its F/T readings are 1 kHz samples
+#: (``RigConfig.average_samples``), and its model (the fingerprint of its cached data sets) does not follow
+#: the environment's timestep.
+RIG_TIMESTEP = 0.001
+
 
 @dataclass(frozen=True)
 class SceneIds:
@@ -117,7 +122,7 @@ def build_spec(
     spec = mujoco.MjSpec()
     spec.modelname = f"suction_gym_{config.name}" + ("_rig" if rig else "")
     opt = spec.option
-    opt.timestep = config.control.timestep
+    opt.timestep = RIG_TIMESTEP if rig else config.control.timestep
     opt.gravity = [0.0, 0.0, -config.gravity]
     opt.impratio = config.control.impratio
     opt.noslip_iterations = config.control.noslip_iterations
