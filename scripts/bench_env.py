@@ -11,7 +11,8 @@ Two tables, every figure measured interleaved with the others (the machine is sh
   check, no observation): a moving wrist costs the solver more than a still one, and
   that share is physics, not overhead. The two envs run the same actions in lockstep
   (their trajectories are bitwise the same); resets are not timed. The goal: the
-  environment adds at most 20 %.
+  environment adds at most 20 %. Measured at the preset's timestep and at each
+  ``--timestep``.
 * **throughput**: env steps per second, resets included, as
   ``gymnasium.utils.performance.benchmark_step`` counts them, for BlockTilt-v0 and for
   Gymnasium's ``Pusher-v5`` (also 50 ms of simulated time per step), and for
@@ -22,7 +23,7 @@ Times are the thread's CPU time (``time.thread_time``): waiting for a core share
 other processes is not counted; cache and memory contention still is. Each repeat
 prints its ratios; the summary gives the median and the range over repeats.
 
-    python scripts/bench_env.py [--steps 400] [--repeats 5] [--timestep 0.002 ...]
+    python scripts/bench_env.py [--steps 400] [--repeats 5] [--timestep 0.001 ...]
 """
 
 from __future__ import annotations
@@ -83,9 +84,10 @@ def _moving_raw(env: gym.Env, data: mujoco.MjData, action: np.ndarray) -> None:
         mujoco.mj_step(model, data, nstep=env.frame_skip - done)
 
 
-def _overhead(args: argparse.Namespace, actions: np.ndarray) -> tuple[float, float, float]:
+def _overhead(args: argparse.Namespace, actions: np.ndarray,
+              timestep: float | None = None) -> tuple[float, float, float]:
     """(new env.step / raw still, python env.step / raw still, raw moving / raw still), resets untimed."""
-    config = _config(args)
+    config = _config(args, timestep)
     new, old = (gym.make("suction_gym/BlockTilt-v0", task=config).unwrapped for _ in range(2))
     old.scene.stepping = "python"
     model, data = new.model, new.data
@@ -165,30 +167,35 @@ def main() -> None:
     print(f"task {args.task}: frame_skip {u.frame_skip}, timestep {control.timestep * 1e3:g} ms, wrist set-point "
           f"every {u.scene.effector.interpolate_every}, seal check every {u.scene.check_every} steps; "
           f"{args.steps} steps x {args.repeats} repeats, thread CPU time")
-    ratios_new, ratios_old, ratios_moving, rates = [], [], [], {name: [] for name in envs}
+    timesteps = [None, *args.timestep]
+    label = {dt: f"dt {(preset.control.timestep if dt is None else dt) * 1e3:g} ms" for dt in timesteps}
+    ratios: dict[float | None, list[tuple[float, float, float]]] = {dt: [] for dt in timesteps}
+    rates: dict[str, list[float]] = {name: [] for name in envs}
     for repeat in range(args.repeats):  # interleaved: every figure sees the same machine load
-        r_new, r_old, r_moving = _overhead(args, actions)
-        ratios_new.append(r_new)
-        ratios_old.append(r_old)
-        ratios_moving.append(r_moving)
+        line = []
+        for dt in timesteps:
+            ratios[dt].append(_overhead(args, actions, dt))
+            r_new, r_old, r_moving = ratios[dt][-1]
+            line.append(f"{label[dt]}: env/raw still rollout {r_new:.3f}, python {r_old:.3f}, "
+                        f"raw moving {r_moving:.3f}")
         for name, env in envs.items():
             rates[name].append(_throughput(env, pusher_actions if name.startswith("Pusher") else actions))
-        print(f"repeat {repeat}: env/raw still: rollout {r_new:.3f}, python {r_old:.3f}, raw moving {r_moving:.3f}; "
-              + ", ".join(f"{name} {rates[name][-1]:.0f}/s" for name in envs))
+        print(f"repeat {repeat}: " + "; ".join(line) + "; " + ", ".join(f"{name} {rates[name][-1]:.0f}/s"
+                                                                     for name in envs))
 
     def summary(values: list[float], fmt: str) -> str:
         return f"{np.median(values):{fmt}} [{min(values):{fmt}}, {max(values):{fmt}}]"
 
-    new_moving = list(np.array(ratios_new) / np.array(ratios_moving))
-    old_moving = list(np.array(ratios_old) / np.array(ratios_moving))
-    speedup = list(np.array(ratios_old) / np.array(ratios_new))
-    print("\noverhead: env.step / (raw mj_step x frame_skip), median [range]    wrist still     same set-points")
-    print(f"  stepping='rollout' (one MuJoCo call per period)  {summary(ratios_new, '.3f')}  "
-          f"{summary(new_moving, '.3f')}   (goal <= 1.20)")
-    print(f"  stepping='python'  (chunk by chunk, before)      {summary(ratios_old, '.3f')}  "
-          f"{summary(old_moving, '.3f')}")
-    print(f"  raw, wrist moving through the set-points         {summary(ratios_moving, '.3f')}")
-    print(f"  env.step python / rollout                        {summary(speedup, '.3f')}")
+    for dt in timesteps:
+        new, old, moving = (np.array(column) for column in zip(*ratios[dt], strict=True))
+        print(f"\noverhead at {label[dt]}: env.step / (raw mj_step x frame_skip), median [range]"
+              "    wrist still     same set-points")
+        print(f"  stepping='rollout' (one MuJoCo call per period)  {summary(list(new), '.3f')}  "
+              f"{summary(list(new / moving), '.3f')}   (goal <= 1.20)")
+        print(f"  stepping='python'  (chunk by chunk, before)      {summary(list(old), '.3f')}  "
+              f"{summary(list(old / moving), '.3f')}")
+        print(f"  raw, wrist moving through the set-points         {summary(list(moving), '.3f')}")
+        print(f"  env.step python / rollout                        {summary(list(old / new), '.3f')}")
     print("\nthroughput: env steps per CPU second, resets included, median [range]")
     reference = rates[next(iter(envs))]
     for name, values in rates.items():

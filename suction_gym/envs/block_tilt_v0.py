@@ -255,6 +255,7 @@ class BlockTiltEnv(MujocoEnv):
         self.action_space = spaces.Box(-1.0, 1.0, shape=(6,), dtype=np.float32)
         self.ids = self.scene.ids
         self._world_from_task = np.asarray(self.task.world_from_task)
+        self._action_scale = self.task.action_scale
         self.perturbation = self._base_perturbation
         self._step_count = 0
         self._failure: str | None = None
@@ -306,9 +307,8 @@ class BlockTiltEnv(MujocoEnv):
 
     def step(self, action: NDArray[np.floating]) -> tuple[NDArray[np.float64], float, bool, bool, dict[str, Any]]:
         """Move the wrist by the scaled twist increment over one control period."""
-        action = checked_action(action)
-        action = np.clip(action, -1.0, 1.0)
-        twist = action * self.task.action_scale
+        action = checked_action(action)  # finite from here: the two ufuncs are np.clip's result, cheaper
+        twist = np.minimum(np.maximum(action, -1.0), 1.0) * self._action_scale
         self.scene.move_wrist(self._world_from_task @ twist[:3], self._world_from_task @ twist[3:])
         self._step_count += 1
         obs = self._get_obs()

@@ -225,8 +225,8 @@ class SuctionCup(Effector):
         self._seal_b = np.asarray(self.limits.b)
         # A W <= b with W = sensor + lip weight, folded: A_s s + A_z z <= b, z the lip's world z in lip axes
         self._seal_A_weight = self._seal_A[:, :3] * self._lip_weight
-        self._seal_A_t = np.ascontiguousarray(self._seal_A.T)  # the same, on rows of recorded sensors
-        self._seal_A_weight_t = np.ascontiguousarray(self._seal_A_weight.T)
+        # the same on rows of recorded sensors (lip wrench, then the lip's world z): one product
+        self._seal_A_signal_t = np.ascontiguousarray(np.hstack([self._seal_A, self._seal_A_weight]).T)
 
     def add_to_spec(self, spec: mujoco.MjSpec, mount: mujoco.MjsBody) -> None:
         cup = self.config.cup
@@ -274,7 +274,7 @@ class SuctionCup(Effector):
         self.records_seal = z_sensor >= 0
         if self.records_seal and int(model.sensor_adr[z_sensor]) != adr + 6:
             raise RuntimeError("the lip's world-z sensor must follow its wrench sensors in sensordata")
-        self._seal_wrench_columns, self._seal_z_columns = slice(adr, adr + 6), slice(adr + 6, adr + 9)
+        self._seal_signal_columns = slice(adr, adr + 9)
         self.seal_eq = scene.ids.seal_eq
         self.tendons = [
             i for i in range(model.ntendon)
@@ -329,9 +329,7 @@ class SuctionCup(Effector):
     def seal_exceeded(self, sensordata: Array) -> bool:
         if not self._eq_active[self.seal_eq]:
             return False
-        margin = sensordata[:, self._seal_wrench_columns] @ self._seal_A_t
-        margin += sensordata[:, self._seal_z_columns] @ self._seal_A_weight_t
-        return bool((margin > self._seal_b).any())
+        return bool((sensordata[:, self._seal_signal_columns] @ self._seal_A_signal_t > self._seal_b).any())
 
     def sealed(self) -> bool:
         return bool(self._eq_active[self.seal_eq])

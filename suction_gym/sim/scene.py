@@ -210,7 +210,8 @@ class Scene:
         np.copyto(number, self._warning_number)
         self._rollout_pool.rollout_.rollout(self._models, self._datas, n_steps, self._control_spec, self._initial,
                                             self._warmstart, control, None, recorded, None)
-        if number.any():  # the reset cleared earlier warnings: count them again, keep their info where none came
+        # the rollout's reset cleared the earlier warnings: count them again, keep their info where none came
+        if any(number.tolist()):
             unchanged = self._warning_number == 0
             self._warning_number += number
             self._warning_lastinfo[unchanged] = lastinfo[unchanged]
