@@ -143,10 +143,11 @@ def test_default_runs_write_under_outputs_and_nothing_into_the_source_tree(tmp_p
     monkeypatch.chdir(tmp_path)
     assert evaluate.cli(["--agent", "scripted", "--episodes", "1"]) == 0
     assert calibrate.cli(["--samples", "3", "--no-progress"]) == 0
-    assert study_rl.cli(["--render", str(REPO / "docs" / "rl_study.json")]) == 0
+    assert study_rl.cli(["--render", str(REPO / "docs" / "rl_study_raw")]) == 0
     written = sorted(str(p.relative_to(tmp_path)) for p in tmp_path.rglob("*") if p.is_file())
     assert written == ["outputs/calibration/rig.npz", "outputs/evaluate/results.json", "outputs/evaluate/results.md",
-                       "outputs/rl_study/rl_study.md", "outputs/rl_study/rl_study.png"]
+                       "outputs/rl_study/rl_study.json", "outputs/rl_study/rl_study.md",
+                       "outputs/rl_study/rl_study.png"]
     assert json.loads((tmp_path / "outputs/evaluate/results.json").read_text())["rows"][0]["episodes"] == 1
     assert _tree(REPO) == before
     assert fit_cup_law.parser().parse_args([]).output is None

@@ -4,23 +4,38 @@ The task distribution is one where the base agent's model is wrong (the light bl
 cup stiffness 0.5-1.5x the fitted law, table height +-3 mm, block mass 0.1-1.2 kg,
 friction 0.5-1.0, F/T bias up to 0.3 N and 5 N mm per axis. For several seeds, pure
 SAC (from scratch) and residual SAC (on the base agent, zero-initialised actor, critic
-burn-in) train on it; every ``--eval-every`` env steps the current policy runs
+burn-in) train on it; every ``eval_every`` env steps the current policy runs
 deterministically on the same fixed evaluation episodes (same seeds, so the same drawn
-perturbations for every method and point) and the success rate and final angle error
-are recorded against env steps. The base agent runs on the same episodes. At the end
-the final policies and the base agent also run on the nominal task (no perturbation,
-F/T noise only).
+perturbations for every method and point). The base agent runs on the same episodes,
+and at the end the final policies and the base agent run on the nominal task (no
+perturbation, F/T noise only).
 
-The study writes ``<out>/rl_study.json`` (all numbers and settings), ``rl_study.md`` (tables
-and the summary) and ``rl_study.png`` (curves). The defaults run in under an hour on
-the 2-core machine; scale up with ``--seeds``, ``--residual-steps``, ``--scratch-steps``,
-``--eval-episodes`` and ``--net-arch 256,256`` (the shipped training configs' size).
+Reproducible by construction:
+
+- at its start the study records the commit and a hash of every run's resolved
+  training config with the evaluation settings (:func:`provenance`), and refuses a tree
+  with uncommitted or untracked files (the whole repository) unless ``allow_dirty``,
+  which records the diff instead;
+- every run writes its raw results, every evaluation episode's seed and outcome at
+  every point, to ``<out>/rl_study_raw/<method>_s<seed>.json`` (the base agent's to
+  ``base.json``); times go to ``timing.json`` and the provenance to ``manifest.json``;
+- :func:`render` makes ``rl_study.json`` (the summary, a function of the raw results
+  alone: the same runs give the same bytes), ``rl_study.md`` and ``rl_study.png`` from
+  that folder, so ``python scripts/study_rl.py --render docs/rl_study_raw --docs``
+  regenerates the committed page.
+
+The summary's statistics pair every comparison on the same episodes: per seed the
+exact sign test (McNemar) of the final policy against the base agent, a bootstrap
+confidence interval of the success difference over episodes, and the seed spread
+(t interval) of each learning-curve point.
 The command line is :mod:`agents.experiments.cli.study_rl` (``python scripts/study_rl.py``).
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
+import math
 import multiprocessing
 import os
 import platform
@@ -33,7 +48,7 @@ from typing import Any
 
 import numpy as np
 
-from suction_gym.evaluation import run_episodes, strip_traces, summarise_episodes
+from suction_gym.evaluation import run_episodes
 
 ENV_ID = "suction_gym/BlockTilt-v0"
 LIGHT_MASS = 0.108  # kg, the light block's nominal mass
@@ -50,14 +65,34 @@ NOMINAL_SEED = 800_000
 METHODS = ("scratch", "residual")
 #: The shipped training configs, in the checkout (``configs/train``; not part of the installed package).
 TRAIN_CONFIGS = Path(__file__).resolve().parents[2] / "configs" / "train"
+#: The repository the study records (its commit, its uncommitted changes).
+REPO_ROOT = Path(__file__).resolve().parents[2]
 LABELS = {"scratch": "SAC from scratch", "residual": "residual SAC", "base": "base agent"}
+RAW_DIR = "rl_study_raw"
+#: The raw-results format this module writes and reads.
+RAW_FORMAT = 2
+#: Settings that say how the study runs, not what it computes: left out of the config hash.
+RUNTIME_KEYS = ("workers", "runs_dir", "progress", "ray")
+#: What an evaluation episode's raw record keeps (all of it deterministic; act() times are not).
+EPISODE_KEYS = ("seed", "success", "failure", "final_angle_deg", "final_error_deg", "return", "steps")
+BOOTSTRAP_SAMPLES = 2000
+BOOTSTRAP_SEED = 0
 
+
+class DirtyTreeError(RuntimeError):
+    """The checkout has uncommitted or untracked files and the study was not told to run anyway."""
 
 
 # ---------------------------------------------------------------------- evaluation
+def episode_record(episode: dict[str, Any]) -> dict[str, Any]:
+    """The deterministic part of an episode's summary: its seed and outcome."""
+    return {key: episode[key] for key in EPISODE_KEYS}
+
+
 def evaluate(agent: Any, env: Any, seeds: Sequence[int]) -> list[dict[str, Any]]:
-    """Deterministic episodes of ``agent`` on ``env``, one per seed, without their traces."""
-    return strip_traces(run_episodes(env, agent, seeds))
+    """Deterministic episodes of ``agent`` on ``env``, one per seed, as raw records."""
+    return [episode_record(e) for e in run_episodes(env, agent, seeds)]
+
 
 def _env(randomize: dict[str, Any] | None) -> Any:
     import gymnasium as gym
@@ -77,6 +112,7 @@ def _study_eval_callback(make_agent: Callable[[Any], Any], seeds: Sequence[int],
             self.env = _env(STUDY_RANGES)
             self.curve: list[dict[str, Any]] = []
             self.eval_time = 0.0
+            self._next = 0
 
         def _evaluate(self) -> None:
             if self.curve and self.curve[-1]["steps"] == self.num_timesteps:
@@ -84,18 +120,20 @@ def _study_eval_callback(make_agent: Callable[[Any], Any], seeds: Sequence[int],
             start = time.perf_counter()
             episodes = evaluate(make_agent(self.model), self.env, seeds)
             self.eval_time += time.perf_counter() - start
-            self.curve.append({"steps": int(self.num_timesteps), **summarise_episodes(episodes),
-                               "successes": [e["success"] for e in episodes]})
-            point = self.curve[-1]
-            print(f"{label} step {self.num_timesteps}: success {point['success_rate']:.0%}, "
-                  f"final error {point['final_error_deg_mean']:.2f} deg", flush=True)
+            self.curve.append({"steps": int(self.num_timesteps), "episodes": episodes})
+            success = np.mean([e["success"] for e in episodes])
+            error = np.mean([e["final_error_deg"] for e in episodes])
+            print(f"{label} step {self.num_timesteps}: success {success:.0%}, final error {error:.2f} deg",
+                  flush=True)
 
         def _on_training_start(self) -> None:
             self._evaluate()
+            self._next = (self.num_timesteps // every + 1) * every
 
         def _on_step(self) -> bool:
-            if self.num_timesteps % every == 0:
+            if self.num_timesteps >= self._next:  # also with several envs, whose steps come in n_envs
                 self._evaluate()
+                self._next = (self.num_timesteps // every + 1) * every
             return True
 
         def _on_training_end(self) -> None:
@@ -132,7 +170,11 @@ def study_config(method: str, seed: int, settings: dict[str, Any]) -> Any:
 
 
 def run_job(job: dict[str, Any]) -> dict[str, Any]:
-    """One run of the study (a process of its own when --workers > 1)."""
+    """One run of the study: ``{"raw": its raw results, "timing": its times}``.
+
+    Runs in a process of its own when the study runs in parallel; everything it returns
+    under ``raw`` is a function of the job alone.
+    """
     import torch as th
 
     th.set_num_threads(1)
@@ -148,9 +190,8 @@ def run_job(job: dict[str, Any]) -> dict[str, Any]:
         base = make_base_agent(settings["base"])
         dist = evaluate(base, _env(STUDY_RANGES), eval_seeds)
         nominal = evaluate(base, _env(None), nominal_seeds)
-        return {"method": "base", "seed": None, "distribution": summarise_episodes(dist),
-                "nominal": summarise_episodes(nominal), "episodes": dist, "nominal_episodes": nominal,
-                "time_s": time.perf_counter() - start}
+        raw = {"format": RAW_FORMAT, "method": "base", "seed": None, "episodes": dist, "nominal": nominal}
+        return {"raw": raw, "timing": {"time_s": time.perf_counter() - start}}
 
     config = study_config(method, seed, settings)
     run_dir = Path(settings["runs_dir"]) / f"{method}_s{seed}"
@@ -164,39 +205,176 @@ def run_job(job: dict[str, Any]) -> dict[str, Any]:
 
     callback = _study_eval_callback(make_agent, eval_seeds, settings["eval_every"], f"{method} seed {seed}")
     model = train(config, run_dir, progress=settings["progress"], callbacks=[callback])
-    final_agent = make_agent(model)
-    nominal = evaluate(final_agent, _env(None), nominal_seeds)
+    nominal = evaluate(make_agent(model), _env(None), nominal_seeds)
     total = time.perf_counter() - start
-    return {"method": method, "seed": seed, "curve": callback.curve, "nominal": summarise_episodes(nominal),
-            "nominal_episodes": nominal, "time_s": total, "eval_time_s": callback.eval_time,
-            "train_steps_per_s": model.num_timesteps / max(total - callback.eval_time, 1e-9),
-            "run_dir": str(run_dir)}
+    raw = {"format": RAW_FORMAT, "method": method, "seed": seed, "config": config.to_dict(),
+           "curve": callback.curve, "nominal": nominal}
+    timing = {"time_s": total, "eval_time_s": callback.eval_time, "train_steps": int(model.num_timesteps),
+              "train_steps_per_s": model.num_timesteps / max(total - callback.eval_time, 1e-9)}
+    return {"raw": raw, "timing": timing}
 
 
-# ---------------------------------------------------------------------- aggregation and report
-def aggregate(results: list[dict[str, Any]]) -> dict[str, Any]:
-    """Seed means and spreads of each method's curve, at the common evaluation steps."""
+# ---------------------------------------------------------------------- provenance
+def _git(*args: str) -> str:
+    return subprocess.run(["git", *args], cwd=REPO_ROOT, capture_output=True, text=True, check=True).stdout
+
+
+def provenance(allow_dirty: bool = False) -> dict[str, Any]:
+    """The commit the study runs at and the state of the whole checkout, checked before any run.
+
+    Raises:
+        DirtyTreeError: the checkout has uncommitted changes or untracked (not ignored)
+            files, or is no git checkout, and ``allow_dirty`` is False. With
+            ``allow_dirty`` the diff against the commit and the untracked files' hashes
+            are recorded instead.
+    """
+    try:
+        commit = _git("rev-parse", "HEAD").strip()
+        status = [line for line in _git("status", "--porcelain", "--untracked-files=all").splitlines() if line]
+    except (OSError, subprocess.CalledProcessError) as error:
+        if not allow_dirty:
+            raise DirtyTreeError(f"{REPO_ROOT} is not a git checkout, so the study cannot record its commit: "
+                                 "run it from a checkout, or pass --allow-dirty to run unrecorded") from error
+        return {"commit": None, "dirty": True, "changed": [], "diff": None, "untracked": {}}
+    if status and not allow_dirty:
+        shown = ", ".join(line[3:] for line in status[:8]) + (" ..." if len(status) > 8 else "")
+        raise DirtyTreeError(f"the checkout has {len(status)} uncommitted or untracked file(s) ({shown}): commit "
+                             "them, or pass --allow-dirty to run anyway (the diff is then recorded)")
+    record: dict[str, Any] = {"commit": commit, "dirty": bool(status), "changed": [line[3:] for line in status]}
+    if status:
+        record["diff"] = _git("diff", "HEAD")
+        untracked = [line[3:] for line in status if line.startswith("??")]
+        record["untracked"] = {name: hashlib.sha256((REPO_ROOT / name).read_bytes()).hexdigest()
+                               for name in untracked if (REPO_ROOT / name).is_file()}
+    return record
+
+
+def hashed_settings(settings: dict[str, Any]) -> dict[str, Any]:
+    """The settings that decide the study's results (not how it runs: workers, folders, progress)."""
+    return {k: v for k, v in settings.items() if k not in RUNTIME_KEYS}
+
+
+def resolved_configs(settings: dict[str, Any], methods: Sequence[str]) -> dict[str, Any]:
+    """Every run's resolved training config, by ``<method>_s<seed>``."""
+    return {f"{m}_s{s}": study_config(m, s, settings).to_dict() for m in methods for s in settings["seeds"]}
+
+
+def config_hash(settings: dict[str, Any], methods: Sequence[str]) -> str:
+    """SHA-256 of the study's settings and every run's resolved training config (canonical JSON)."""
+    data = {"settings": hashed_settings(settings), "methods": list(methods),
+            "configs": resolved_configs(settings, methods)}
+    return hashlib.sha256(json.dumps(data, sort_keys=True, default=str).encode()).hexdigest()
+
+
+# ---------------------------------------------------------------------- statistics
+def _t_interval(values: np.ndarray, level: float = 0.95) -> tuple[float, float]:
+    """The t interval of the mean of ``values`` (the mean twice for fewer than two values)."""
+    from scipy.special import stdtrit
+
+    mean = float(values.mean())
+    if len(values) < 2:
+        return mean, mean
+    half = float(stdtrit(len(values) - 1, 0.5 + level / 2) * values.std(ddof=1) / np.sqrt(len(values)))
+    return mean - half, mean + half
+
+
+def paired_bootstrap(diffs: np.ndarray, samples: int = BOOTSTRAP_SAMPLES, seed: int = BOOTSTRAP_SEED,
+                     level: float = 0.95) -> tuple[float, float]:
+    """Percentile bootstrap interval of the mean paired difference, resampling episodes.
+
+    ``diffs`` is (episodes,) or (seeds, episodes): the same resampled episodes for every
+    seed (the episodes are shared), the statistic the mean over seeds and episodes.
+    """
+    diffs = np.atleast_2d(np.asarray(diffs, dtype=float))
+    rng = np.random.default_rng(seed)
+    index = rng.integers(0, diffs.shape[1], size=(samples, diffs.shape[1]))
+    means = diffs[:, index].mean(axis=(0, 2))
+    return float(np.quantile(means, (1 - level) / 2)), float(np.quantile(means, (1 + level) / 2))
+
+
+def sign_test(method_success: Sequence[bool], base_success: Sequence[bool]) -> dict[str, Any]:
+    """Exact two-sided sign test (McNemar) of paired successes: the discordant episodes decide.
+
+    Under the null each discordant episode is a win with probability 1/2, so the two-sided
+    p is twice the smaller binomial tail (at most 1).
+    """
+    a, b = np.asarray(method_success, dtype=bool), np.asarray(base_success, dtype=bool)
+    wins, losses = int(np.sum(a & ~b)), int(np.sum(~a & b))
+    n = wins + losses
+    tail = sum(math.comb(n, k) for k in range(min(wins, losses) + 1)) / 2.0**n
+    return {"wins": wins, "losses": losses, "p_value": min(1.0, 2.0 * tail)}
+
+
+def _rates(episodes: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """Success rate, final-error mean and median, failures by reason of raw episode records."""
+    errors = np.array([e["final_error_deg"] for e in episodes])
+    failures: dict[str, int] = {}
+    for e in episodes:
+        reason = e["failure"] or (None if e["success"] else "off_target")
+        if reason:
+            failures[reason] = failures.get(reason, 0) + 1
+    return {"episodes": len(episodes), "success_rate": float(np.mean([e["success"] for e in episodes])),
+            "final_error_deg_mean": float(errors.mean()), "final_error_deg_median": float(np.median(errors)),
+            "failures": dict(sorted(failures.items()))}
+
+
+# ---------------------------------------------------------------------- summary from the raw results
+def aggregate(runs: list[dict[str, Any]], base: dict[str, Any]) -> dict[str, Any]:
+    """Per method: the curve (seed mean, std, min, max, 95 % t interval), the seeds' finals, paired tests."""
     out: dict[str, Any] = {}
+    base_success = np.array([e["success"] for e in base["episodes"]], dtype=float)
+    base_error = np.array([e["final_error_deg"] for e in base["episodes"]])
     for method in METHODS:
-        runs = [r for r in results if r["method"] == method]
-        if not runs:
+        mine = sorted((r for r in runs if r["method"] == method), key=lambda r: r["seed"])
+        if not mine:
             continue
-        steps = sorted(set.intersection(*[{p["steps"] for p in r["curve"]} for r in runs]))
+        steps = sorted(set.intersection(*[{p["steps"] for p in r["curve"]} for r in mine]))
         rows = []
         for s in steps:
-            points = [next(p for p in r["curve"] if p["steps"] == s) for r in runs]
-            success = np.array([p["success_rate"] for p in points])
-            error = np.array([p["final_error_deg_mean"] for p in points])
-            rows.append({"steps": s, "success_mean": float(success.mean()), "success_std": float(success.std()),
-                         "success_min": float(success.min()), "success_max": float(success.max()),
-                         "error_mean": float(error.mean()), "error_std": float(error.std()),
-                         "error_min": float(error.min()), "error_max": float(error.max())})
-        nominal = np.array([r["nominal"]["success_rate"] for r in runs])
-        nominal_error = np.array([r["nominal"]["final_error_deg_mean"] for r in runs])
-        out[method] = {"seeds": [r["seed"] for r in runs], "curve": rows,
-                       "nominal_success_mean": float(nominal.mean()), "nominal_success_min": float(nominal.min()),
-                       "nominal_error_mean": float(nominal_error.mean()),
-                       "steps_per_s": float(np.mean([r["train_steps_per_s"] for r in runs]))}
+            points = [_rates(next(p for p in r["curve"] if p["steps"] == s)["episodes"]) for r in mine]
+            row: dict[str, Any] = {"steps": s}
+            for key, name in (("success_rate", "success"), ("final_error_deg_mean", "error")):
+                values = np.array([p[key] for p in points])
+                low, high = _t_interval(values)
+                row |= {f"{name}_mean": float(values.mean()), f"{name}_std": float(values.std()),
+                        f"{name}_min": float(values.min()), f"{name}_max": float(values.max()),
+                        f"{name}_ci95": [low, high]}
+            rows.append(row)
+        per_seed, success_diffs, error_diffs = [], [], []
+        for r in mine:
+            final = r["curve"][-1]
+            assert [e["seed"] for e in final["episodes"]] == [e["seed"] for e in base["episodes"]], \
+                f"{method} seed {r['seed']}: its evaluation episodes are not the base agent's"
+            success = np.array([e["success"] for e in final["episodes"]], dtype=float)
+            error = np.array([e["final_error_deg"] for e in final["episodes"]])
+            success_diffs.append(success - base_success)
+            error_diffs.append(error - base_error)
+            per_seed.append({"seed": r["seed"], "steps": final["steps"], "distribution": _rates(final["episodes"]),
+                             "nominal": _rates(r["nominal"]),
+                             "vs_base": {**sign_test(success.astype(bool), base_success.astype(bool)),
+                                         "success_diff": float(success_diffs[-1].mean()),
+                                         "success_diff_ci95": list(paired_bootstrap(success_diffs[-1])),
+                                         "error_diff_deg": float(error_diffs[-1].mean()),
+                                         "error_diff_ci95": list(paired_bootstrap(error_diffs[-1]))}})
+        seed_diffs = np.array([d.mean() for d in success_diffs])
+        out[method] = {
+            "seeds": [r["seed"] for r in mine], "curve": rows, "per_seed": per_seed,
+            "final_vs_base": {"success_diff": float(seed_diffs.mean()),
+                              "success_diff_ci95_episodes": list(paired_bootstrap(np.array(success_diffs))),
+                              "success_diff_ci95_seeds": list(_t_interval(seed_diffs)),
+                              "error_diff_deg": float(np.mean(error_diffs)),
+                              "error_diff_ci95_episodes": list(paired_bootstrap(np.array(error_diffs))),
+                              "seeds_significantly_better": sum(p["vs_base"]["p_value"] < 0.05 and
+                                                                p["vs_base"]["wins"] > p["vs_base"]["losses"]
+                                                                for p in per_seed),
+                              "seeds_significantly_worse": sum(p["vs_base"]["p_value"] < 0.05 and
+                                                               p["vs_base"]["wins"] < p["vs_base"]["losses"]
+                                                               for p in per_seed)},
+            "nominal_success_mean": float(np.mean([p["nominal"]["success_rate"] for p in per_seed])),
+            "nominal_success_min": float(np.min([p["nominal"]["success_rate"] for p in per_seed])),
+            "nominal_error_mean": float(np.mean([p["nominal"]["final_error_deg_mean"] for p in per_seed])),
+            "nominal_error_max": float(np.max([p["nominal"]["final_error_deg_mean"] for p in per_seed])),
+        }
     return out
 
 
@@ -242,8 +420,40 @@ def verdicts(agg: dict[str, Any], base: dict[str, Any]) -> dict[str, Any]:
     return v
 
 
+def read_raw(raw_dir: str | Path) -> dict[str, Any]:
+    """A study's raw results folder: manifest, timing, the base agent's and every run's results."""
+    raw_dir = Path(raw_dir)
+    manifest_file = raw_dir / "manifest.json"
+    if not manifest_file.is_file():
+        raise FileNotFoundError(2, "no study manifest (a raw results folder holds manifest.json)", str(manifest_file))
+    manifest = json.loads(manifest_file.read_text())
+    if manifest.get("format") != RAW_FORMAT:
+        raise ValueError(f"{manifest_file}: raw format {manifest.get('format')!r}, this code reads {RAW_FORMAT}")
+    runs = [json.loads((raw_dir / f"{name}.json").read_text()) for name in manifest["runs"]]
+    timing_file = raw_dir / "timing.json"
+    timing = json.loads(timing_file.read_text()) if timing_file.is_file() else {}
+    return {"manifest": manifest, "timing": timing, "base": json.loads((raw_dir / "base.json").read_text()),
+            "runs": runs}
+
+
+def summary(raw: dict[str, Any]) -> dict[str, Any]:
+    """The study's summary (``rl_study.json``): a function of the raw results alone."""
+    manifest, base_raw = raw["manifest"], raw["base"]
+    base = {"distribution": _rates(base_raw["episodes"]), "nominal": _rates(base_raw["nominal"])}
+    agg = aggregate(raw["runs"], base_raw)
+    return {"format": RAW_FORMAT, "commit": manifest["provenance"]["commit"],
+            "dirty": manifest["provenance"]["dirty"], "config_hash": manifest["config_hash"],
+            "settings": manifest["settings"], "methods": manifest["methods"], "base": base, "aggregate": agg,
+            "verdicts": verdicts(agg, base)}
+
+
+def _json(data: Any) -> str:
+    return json.dumps(data, indent=1, sort_keys=True) + "\n"
+
+
+# ---------------------------------------------------------------------- plot and page
 def plot(agg: dict[str, Any], base: dict[str, Any], path: Path, title: str) -> None:
-    """Success rate and final angle error against env steps; seed mean and min-max band."""
+    """Success rate and final angle error against env steps: seed mean and 95 % t band."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -255,11 +465,14 @@ def plot(agg: dict[str, Any], base: dict[str, Any], path: Path, title: str) -> N
         steps = np.array([r["steps"] for r in data["curve"]]) / 1000.0
         for ax, key, scale in ((axes[0], "success", 100.0), (axes[1], "error", 1.0)):
             mean = np.array([r[f"{key}_mean"] for r in data["curve"]]) * scale
-            low = np.array([r[f"{key}_min"] for r in data["curve"]]) * scale
-            high = np.array([r[f"{key}_max"] for r in data["curve"]]) * scale
+            band = np.array([r[f"{key}_ci95"] for r in data["curve"]]) * scale
+            if key == "success":
+                band = np.clip(band, 0.0, 100.0)
+            else:
+                band = np.maximum(band, 1e-3)
             ax.plot(steps, mean, "o-", color=colors[method], ms=3,
-                    label=f"{LABELS[method]} ({len(data['seeds'])} seeds)")
-            ax.fill_between(steps, low, high, color=colors[method], alpha=0.15)
+                    label=f"{LABELS[method]} ({len(data['seeds'])} seeds, 95% CI)")
+            ax.fill_between(steps, band[:, 0], band[:, 1], color=colors[method], alpha=0.15)
     axes[0].axhline(100.0 * base["distribution"]["success_rate"], color="k", ls="--", label=LABELS["base"])
     axes[1].axhline(base["distribution"]["final_error_deg_mean"], color="k", ls="--", label=LABELS["base"])
     axes[0].set_ylabel("success rate (%)")
@@ -280,23 +493,34 @@ def _fmt_steps(steps: int | None) -> str:
     return "never" if steps is None else f"{steps:,}"
 
 
-def markdown(report: dict[str, Any]) -> str:
-    """The study's Markdown page."""
+def _pct_ci(ci: Sequence[float]) -> str:
+    return f"[{100 * ci[0]:+.0f}, {100 * ci[1]:+.0f}] pp"
+
+
+def markdown(report: dict[str, Any], manifest: dict[str, Any], timing: dict[str, Any], raw_dir: str) -> str:
+    """The study's Markdown page from its summary, manifest and timing."""
     s, agg, base, v = report["settings"], report["aggregate"], report["base"], report["verdicts"]
-    command = report["command"]
-    for note in report.get("notes", []):
-        command = command.replace(note, "...")
+    runtime = manifest.get("runtime", {})
     lines = ["# RL study: residual SAC against SAC from scratch and the base agent", ""]
     if s["base"] != "qp":
-        lines += [f"> **Base agent: `{s['base']}`, not the paper's QP agent.** "
-                  f"{report.get('base_note', '')}", ""]
-    ranges = STUDY_RANGES
+        lines += [f"> **Base agent: `{s['base']}`, not the paper's QP agent.**", ""]
+    commit = report["commit"] or "unknown"
+    dirty = (" **with uncommitted changes (recorded in the manifest's diff)**" if report["dirty"] else
+             " (clean tree)")
+    wall = timing.get("wall_time_s")
     lines += [
-        f"Generated by `python scripts/study_rl.py {command}` on {report['date']} at commit "
-        f"`{(report['git'].get('commit') or 'unknown')[:10]}` "
-        f"({report['wall_time_min']:.1f} min wall time, {s['workers']} worker process(es), "
-        f"2 shared cores). Raw numbers: [`rl_study.json`](rl_study.json).",
+        f"Run as `python scripts/study_rl.py {manifest.get('command', '')}` from {manifest['started']} at commit "
+        f"`{commit[:10]}`{dirty}; resolved configs hash `{report['config_hash'][:12]}`"
+        + (f"; {wall / 60:.1f} min wall time" if wall else "")
+        + f" on {runtime.get('backend', 'serial')} with {runtime.get('workers', 1)} worker(s), "
+        f"{manifest.get('machine', {}).get('cpus', '?')} shared cores. Raw results (every evaluation episode's "
+        f"seed and outcome, per run): [`{raw_dir}/`]({raw_dir}/); this page, "
+        "[`rl_study.json`](rl_study.json) and the plot are regenerated from them by "
+        f"`python scripts/study_rl.py --render docs/{raw_dir} --docs`.",
         "",
+    ]
+    ranges = s["ranges"]
+    lines += [
         "**Task distribution** (light block, 76.8 mm, 0.108 kg nominal; the base agent knows only the nominal "
         f"task): cup stiffness {ranges['cup_stiffness_scale'][0]}-{ranges['cup_stiffness_scale'][1]}x, "
         f"table height ±{1e3 * ranges['table_z_offset'][1]:.0f} mm, block mass "
@@ -306,14 +530,12 @@ def markdown(report: dict[str, Any]) -> str:
         "",
         f"**Methods**: base agent `{s['base']}`; SAC from scratch (`configs/train/sac.yaml`); residual SAC "
         f"(`configs/train/residual_sac.yaml`: action clip(a_base + {s['alpha']} a_res, -1, 1), base action in "
-        f"the observation, zero-initialised actor, {s['burn_in_steps']:,}-step critic burn-in on "
-        + ("transitions of the base agent plus the untrained residual's zero-mean exploration"
-           if report.get("burn_in_explore") else "transitions of the base agent alone")
-        + f"). Both SAC variants with net_arch {s['net_arch']}, batch {s['batch_size']}, one gradient "
-        f"step per env step, observation normalisation, learning_starts {s['learning_starts']}; seeds "
-        f"{s['seeds']}. Every {s['eval_every']:,} env steps the current policy runs deterministically on the "
-        f"same {s['eval_episodes']} evaluation episodes (fixed seeds, so the same drawn perturbations for every "
-        f"method, seed and point); the base agent runs on the same episodes. Success: the reference finished, "
+        f"the observation, zero-initialised actor, {s['burn_in_steps']:,}-step critic burn-in). Both SAC "
+        f"variants with net_arch {s['net_arch']}, batch {s['batch_size']}, observation normalisation, "
+        f"learning_starts {s['learning_starts']}; seeds {s['seeds']}. Every {s['eval_every']:,} env steps the "
+        f"current policy runs deterministically on the same {s['eval_episodes']} held-out evaluation episodes "
+        f"(seeds {s['eval_seed']}+, never used in training or tuning: the same drawn perturbations for every "
+        "method, seed and point); the base agent runs on the same episodes. Success: the reference finished, "
         "final angle within 3° of 60°, no failure. Final angle error: |final angle - 60°|, failed episodes "
         "included (a block that slipped flat counts ~60°).",
         "",
@@ -326,6 +548,17 @@ def markdown(report: dict[str, Any]) -> str:
     lines.append(f"- Base agent on the distribution: **{bd['success_rate']:.0%}** success, mean final error "
                  f"{bd['final_error_deg_mean']:.1f}° (median {bd['final_error_deg_median']:.2f}°); failures "
                  f"{bd['failures'] or 'none'}.")
+    for method in METHODS:
+        if method not in agg:
+            continue
+        f = agg[method]["final_vs_base"]
+        n = len(agg[method]["seeds"])
+        lines.append(
+            f"- {LABELS[method]}, final policies against the base agent on the same episodes: success "
+            f"{100 * f['success_diff']:+.0f} pp (95% CI over episodes {_pct_ci(f['success_diff_ci95_episodes'])}, "
+            f"over seeds {_pct_ci(f['success_diff_ci95_seeds'])}); significantly better (exact sign test, "
+            f"p < 0.05) on {f['seeds_significantly_better']} of {n} seeds, significantly worse on "
+            f"{f['seeds_significantly_worse']}.")
     if "residual_final_success" in v:
         lines.append(
             f"- Residual SAC starts at the base agent's level (step 0: {v['residual_start_success']:.0%}; "
@@ -337,9 +570,10 @@ def markdown(report: dict[str, Any]) -> str:
                "**not above the base agent**."))
         lines.append(
             f"- Nominal task (no perturbation, F/T noise only, {s['nominal_episodes']} episodes): base "
-            f"{base['nominal']['success_rate']:.0%}, residual SAC {agg['residual']['nominal_success_mean']:.0%} "
-            f"(worst seed {agg['residual']['nominal_success_min']:.0%}): "
-            + ("never below the base agent." if v["residual_nominal_not_below_base"] else
+            f"{base['nominal']['success_rate']:.0%} ({base['nominal']['final_error_deg_mean']:.2f}°), residual SAC "
+            f"{agg['residual']['nominal_success_mean']:.0%} (worst seed {agg['residual']['nominal_success_min']:.0%}, "
+            f"mean error up to {agg['residual']['nominal_error_max']:.2f}°): "
+            + ("never below the base agent's success." if v["residual_nominal_not_below_base"] else
                "**below the base agent on some seed**."))
     if "scratch_final_success" in v:
         lines.append(
@@ -350,95 +584,70 @@ def markdown(report: dict[str, Any]) -> str:
         lines.append(f"- Steps to the residual agent's final level ({v['residual_level']:.0%}): residual "
                      f"{v['residual_steps_to_its_level']:,}, from scratch {v['scratch_steps_to_residual_level']:,}: "
                      f"ratio **{v['step_ratio']:.1f}x**.")
-    elif v.get("residual_steps_to_its_level") == 0:
-        lines.append(f"- The residual agent's final level ({v['residual_level']:.0%}) is its starting (the base "
-                     f"agent's) level: no step ratio; from scratch reaches it at "
-                     f"{_fmt_steps(v['scratch_steps_to_residual_level'])} steps.")
     elif "step_ratio_lower_bound" in v:
         lines.append(f"- Steps to the residual agent's final level ({v['residual_level']:.0%}): residual "
                      f"{v['residual_steps_to_its_level']:,}, from scratch not within {v['scratch_steps']:,}: "
                      f"ratio **> {v['step_ratio_lower_bound']:.1f}x** (a lower bound: the from-scratch budget "
                      "ran out).")
-    lines += ["", "## Learning curves (seed mean ± std; worst seed in brackets)", "",
-              "| method | env steps | success | final angle error (°) |", "|---|---:|---:|---:|",
-              f"| base agent | - | {bd['success_rate']:.0%} | {bd['final_error_deg_mean']:.2f} |"]
+    lines += ["", "## Learning curves (seed mean ± std, 95% t interval over seeds, worst seed)", "",
+              "| method | env steps | success | 95% CI | worst seed | final angle error (°) |",
+              "|---|---:|---:|---:|---:|---:|",
+              f"| base agent | - | {bd['success_rate']:.0%} | - | - | {bd['final_error_deg_mean']:.2f} |"]
+    for method in METHODS:
+        for row in agg.get(method, {}).get("curve", []):
+            low, high = row["success_ci95"]
+            lines.append(f"| {LABELS[method]} | {row['steps']:,} | {row['success_mean']:.0%} ± "
+                         f"{row['success_std']:.0%} | [{max(low, 0):.0%}, {min(high, 1):.0%}] | "
+                         f"{row['success_min']:.0%} | {row['error_mean']:.2f} ± {row['error_std']:.2f} |")
+    lines += ["", "## Final policies per seed, against the base agent on the same episodes", "",
+              "Distribution: success, wins / losses against the base agent (episodes only one of them "
+              "succeeds), the exact sign test's p, the paired success difference with its bootstrap 95% CI. "
+              "Nominal task: success and mean final error.", "",
+              "| method | seed | success | wins / losses | p | success diff (95% CI) | nominal success | "
+              "nominal error (°) |", "|---|---:|---:|---:|---:|---:|---:|---:|",
+              f"| base agent | - | {bd['success_rate']:.0%} | - | - | - | {base['nominal']['success_rate']:.0%} | "
+              f"{base['nominal']['final_error_deg_mean']:.2f} |"]
+    for method in METHODS:
+        for p in agg.get(method, {}).get("per_seed", []):
+            vb = p["vs_base"]
+            lines.append(f"| {LABELS[method]} | {p['seed']} | {p['distribution']['success_rate']:.0%} | "
+                         f"{vb['wins']} / {vb['losses']} | {vb['p_value']:.3g} | "
+                         f"{100 * vb['success_diff']:+.0f} pp {_pct_ci(vb['success_diff_ci95'])} | "
+                         f"{p['nominal']['success_rate']:.0%} | {p['nominal']['final_error_deg_mean']:.2f} |")
+    if manifest.get("notes"):
+        lines += ["", "## Notes", ""] + [f"- {note}" for note in manifest["notes"]]
+    lines += ["", "## Budget and cost", ""]
+    runs_timing = timing.get("runs", {})
     for method in METHODS:
         if method not in agg:
             continue
-        for row in agg[method]["curve"]:
-            lines.append(f"| {LABELS[method]} | {row['steps']:,} | {row['success_mean']:.0%} ± "
-                         f"{row['success_std']:.0%} [{row['success_min']:.0%}] | {row['error_mean']:.2f} ± "
-                         f"{row['error_std']:.2f} |")
-    lines += ["", "## Nominal task (final policies)", "",
-              "| method | success (mean over seeds) | worst seed | final angle error (°) |", "|---|---:|---:|---:|",
-              f"| base agent | {base['nominal']['success_rate']:.0%} | - | "
-              f"{base['nominal']['final_error_deg_mean']:.2f} |"]
-    for method in METHODS:
-        if method in agg:
-            a = agg[method]
-            lines.append(f"| {LABELS[method]} | {a['nominal_success_mean']:.0%} | {a['nominal_success_min']:.0%} | "
-                         f"{a['nominal_error_mean']:.2f} |")
-    if report.get("reused"):
-        check = ("identical" if report.get("reused_base_episodes_identical") else
-                 "**different: the reused runs may be out of date**")
-        lines += ["", f"Runs taken from an earlier study with the same settings (`--reuse`, their time not in the "
-                      f"wall time above): {', '.join(report['reused'])}. The base agent's {s['eval_episodes']} "
-                      f"evaluation episodes in both studies: {check}."]
-    if report.get("notes"):
-        lines += ["", "## Notes", ""] + [f"- {note}" for note in report["notes"]]
-    lines += ["", "## Cost and scaling", ""]
-    for method in METHODS:
-        if method in agg:
-            lines.append(f"- {LABELS[method]}: {agg[method]['steps_per_s']:.0f} training env steps/s per process "
-                         "(environment, base agent and one SAC gradient step per env step).")
-    lines += [
-        f"- Whole study: {report['wall_time_min']:.1f} min with {s['workers']} worker(s).",
-        "- To scale up: more seeds (`--seeds 0 1 2 3 4`), longer runs (`--residual-steps`, `--scratch-steps`; "
-        "the shipped configs train 100 k residual and 300 k from-scratch steps), more evaluation episodes "
-        "(`--eval-episodes 100`), the configs' 256x256 networks (`--net-arch 256,256`, about 4x the gradient "
-        "cost here) and more worker processes on a larger machine (`--workers`). Cost is linear in each.",
-        "",
-    ]
+        times = [runs_timing[k] for k in runs_timing if k.startswith(f"{method}_s")]
+        steps = s["residual_steps"] if method == "residual" else s["scratch_steps"]
+        if times:
+            lines.append(f"- {LABELS[method]}: {steps:,} env steps per seed; "
+                         f"{np.mean([t['time_s'] for t in times]) / 60:.1f} min per seed with its evaluations, "
+                         f"{np.mean([t['train_steps_per_s'] for t in times]):.0f} training env steps/s per run.")
+        else:
+            lines.append(f"- {LABELS[method]}: {steps:,} env steps per seed (no timing recorded).")
+    if wall:
+        lines.append(f"- Whole study: {wall / 60:.1f} min wall time with {runtime.get('workers', 1)} worker(s).")
+    lines.append("")
     return "\n".join(lines)
 
 
-# ---------------------------------------------------------------------- main
-#: The evaluation settings a run's curve depends on, besides its resolved training config.
-_EVAL_KEYS = ("eval_every", "eval_episodes", "eval_seed", "nominal_episodes", "ranges")
-
-
-def _reusable(earlier: dict[str, Any], method: str, seed: int | None,
-              settings: dict[str, Any]) -> dict[str, Any] | None:
-    """A run of an earlier report with the same method, seed, evaluation and resolved training config.
-
-    The earlier report's ``<method>_config`` is resolved for its first seed, so the
-    current config is resolved for that seed too before comparing; the base agent
-    always reruns (and is compared, see ``reused_base_episodes_identical``).
-    """
-    if method not in METHODS or f"{method}_config" not in earlier:
-        return None
-    old = earlier.get("settings", {})
-    if any(json.dumps(old.get(k)) != json.dumps(settings.get(k)) for k in _EVAL_KEYS):
-        return None
-    current = study_config(method, old["seeds"][0], settings).to_dict()
-    if json.dumps(current, sort_keys=True, default=str) != json.dumps(earlier[f"{method}_config"], sort_keys=True,
-                                                                      default=str):
-        return None
-    return next((r for r in earlier.get("runs", []) if r["method"] == method and r["seed"] == seed), None)
-
-
-def _git_state() -> dict[str, Any]:
-    """The checkout's commit and whether the agents' files differ from it (for the record)."""
-    root = Path(__file__).resolve().parents[2]
-    try:
-        commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True,
-                                check=True).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "agents", "suction_gym", "configs"], cwd=root,
-                               capture_output=True, text=True, check=True).stdout.split("\n")
-    except (OSError, subprocess.CalledProcessError):
-        return {"commit": None}
-    return {"commit": commit, "changed": [line[3:] for line in dirty if line.strip()]}
-
+def render(raw_dir: str | Path, out: str | Path) -> list[Path]:
+    """``rl_study.json``, ``rl_study.md`` and ``rl_study.png`` in ``out`` from a raw results folder."""
+    raw_dir, out = Path(raw_dir), Path(out)
+    raw = read_raw(raw_dir)
+    report = summary(raw)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "rl_study.json").write_text(_json(report))
+    s = report["settings"]
+    title = (f"BlockTilt-v0, mis-modelled light block: base {s['base']}, {len(s['seeds'])} seeds, "
+             f"{s['eval_episodes']} fixed evaluation episodes")
+    plot(report["aggregate"], report["base"], out / "rl_study.png", title)
+    (out / "rl_study.md").write_text(markdown(report, raw["manifest"], raw["timing"], raw_dir.name))
+    return [out / "rl_study.json", out / "rl_study.md", out / "rl_study.png"]
 
 
 # ---------------------------------------------------------------------- the study
@@ -449,7 +658,7 @@ def study_settings(base: str = "qp", seeds: Sequence[int] = (0, 1, 2), residual_
                    batch_size: int = 128, workers: int = 1, runs_dir: str = "outputs/rl_study",
                    progress: bool = False, residual_config: str | None = None,
                    scratch_config: str | None = None) -> dict[str, Any]:
-    """The study's settings (recorded in its report; the command line's defaults)."""
+    """The study's settings (recorded in its manifest; the command line's defaults)."""
     return {
         "base": base, "seeds": list(seeds), "residual_steps": residual_steps,
         "scratch_steps": scratch_steps, "eval_every": eval_every, "eval_episodes": eval_episodes,
@@ -462,95 +671,57 @@ def study_settings(base: str = "qp", seeds: Sequence[int] = (0, 1, 2), residual_
     }
 
 
-def run_study(settings: dict[str, Any], methods: Sequence[str] = METHODS, reuse: str | Path | None = None,
-              notes: Sequence[str] = (), command: str = "") -> dict[str, Any]:
-    """Every run of the study (``settings`` of :func:`study_settings`) and the base agent: the report.
+def run_study(settings: dict[str, Any], out: str | Path, methods: Sequence[str] = METHODS,
+              notes: Sequence[str] = (), command: str = "", allow_dirty: bool = False) -> list[Path]:
+    """Every run of the study and the base agent into ``out``: raw results, then the summary and page.
 
-    ``reuse`` is an earlier ``rl_study.json`` whose finished runs with the same settings
-    are taken instead of rerun; ``notes`` go into the page's Notes; ``command`` is the
-    command line recorded on the page.
+    Checks the checkout and records its commit and the configs' hash before any run
+    (:func:`provenance`); writes ``out/rl_study_raw/`` as each run finishes and
+    :func:`render` s ``rl_study.{json,md,png}`` from it at the end. Returns the files written.
     """
     from agents.rl.residual import make_base_agent
 
+    unknown = sorted(set(methods) - set(METHODS))
+    if unknown or not methods:
+        raise ValueError(f"methods must be some of {list(METHODS)}, got {list(methods)}")
+    record = provenance(allow_dirty)
     make_base_agent(settings["base"])  # fail now, with the clear message, if the base is missing
+    out = Path(out)
+    raw_dir = out / RAW_DIR
+    if raw_dir.exists():
+        shutil.rmtree(raw_dir)
+    raw_dir.mkdir(parents=True)
     jobs = [{"settings": settings, "method": m, "seed": s} for m in methods for s in settings["seeds"]]
+    manifest = {
+        "format": RAW_FORMAT, "provenance": record, "config_hash": config_hash(settings, methods),
+        "settings": hashed_settings(settings), "methods": list(methods),
+        "runtime": {"workers": settings["workers"], "backend": "serial" if settings["workers"] == 1 else "processes"},
+        "runs": [f"{j['method']}_s{j['seed']}" for j in jobs], "command": command, "notes": list(notes),
+        "started": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
+        "machine": {"cpus": multiprocessing.cpu_count(), "python": platform.python_version()},
+    }
+    (raw_dir / "manifest.json").write_text(_json(manifest))
     jobs.sort(key=lambda j: -(settings["scratch_steps"] if j["method"] == "scratch" else settings["residual_steps"]))
     jobs.append({"settings": settings, "method": "base", "seed": None})
     start = time.perf_counter()
-    load_start = list(os.getloadavg())
-    results: list[dict[str, Any]] = []
-    reused: list[str] = []
-    earlier: dict[str, Any] = {}
-    if reuse:
-        earlier = json.loads(Path(reuse).read_text())
-        for job in list(jobs):
-            run = _reusable(earlier, job["method"], job["seed"], settings)
-            if run is not None:
-                jobs.remove(job)
-                results.append({**run, "reused_from": str(reuse)})
-                reused.append(f"{job['method']} seed {job['seed']}")
-        print(f"reusing {reused or 'nothing'} from {reuse}", flush=True)
+    timing: dict[str, Any] = {"load_average_start": list(os.getloadavg()), "runs": {}}
+
+    def finished(result: dict[str, Any]) -> None:
+        raw = result["raw"]
+        name = "base" if raw["method"] == "base" else f"{raw['method']}_s{raw['seed']}"
+        (raw_dir / f"{name}.json").write_text(_json(raw))
+        timing["runs"][name] = result["timing"]
+        print(f"done: {name} in {result['timing']['time_s'] / 60:.1f} min", flush=True)
+
     if settings["workers"] > 1:
         with multiprocessing.get_context("spawn").Pool(settings["workers"], maxtasksperchild=1) as pool:
             for result in pool.imap_unordered(run_job, jobs):
-                results.append(result)
-                print(f"done: {result['method']} seed {result['seed']} in {result['time_s'] / 60:.1f} min", flush=True)
+                finished(result)
     else:
         for job in jobs:
-            results.append(run_job(job))
-            print(f"done: {job['method']} seed {job['seed']} in {results[-1]['time_s'] / 60:.1f} min", flush=True)
-    wall = time.perf_counter() - start
-    base = next(r for r in results if r["method"] == "base")
-    runs = sorted((r for r in results if r["method"] != "base"), key=lambda r: (r["method"], r["seed"]))
-    agg = aggregate(runs)
-    report = {
-        "command": command,
-        "date": time.strftime("%Y-%m-%d"),
-        "git": _git_state(),
-        "machine": {"cpus": multiprocessing.cpu_count(), "python": platform.python_version(),
-                    "load_average_start": load_start, "load_average_end": list(os.getloadavg())},
-        "wall_time_min": wall / 60.0,
-        "settings": {k: v for k, v in settings.items() if k != "progress"},
-        "base": base,
-        "aggregate": agg,
-        "verdicts": verdicts(agg, base),
-        "runs": runs,
-        "reused": reused,
-        "notes": list(notes),
-    }
-    if reused:
-        same = [e["final_angle_deg"] for e in earlier["base"]["episodes"]] == \
-            [e["final_angle_deg"] for e in base["episodes"]]
-        report["reused_base_episodes_identical"] = same
-        if not same:
-            print("warning: the base agent's episodes differ from the earlier study's: the reused runs may be "
-                  "out of date", flush=True)
-    if "residual" in methods:
-        residual_config = study_config("residual", settings["seeds"][0], settings)
-        report["residual_config"] = residual_config.to_dict()
-        report["burn_in_explore"] = bool(residual_config.residual and residual_config.residual.burn_in_explore)
-    if "scratch" in methods:
-        report["scratch_config"] = study_config("scratch", settings["seeds"][0], settings).to_dict()
-    if settings["base"] != "qp":
-        report["base_note"] = ("The study ran on the scripted rigid-cup agent (agents/scripted.py) as the base, "
-                               "because the QP agent was not ready when it ran; rerun with `--base qp`.")
-    return report
-
-
-def write_report(report: dict[str, Any], out: Path) -> list[Path]:
-    """``rl_study.json``, ``rl_study.md`` and ``rl_study.png`` of a report into ``out``."""
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "rl_study.json").write_text(json.dumps(report, indent=1, default=str) + "\n")
-    write_pages(report, out)
-    return [out / "rl_study.json", out / "rl_study.md", out / "rl_study.png"]
-
-
-def write_pages(report: dict[str, Any], out: Path) -> None:
-    """``rl_study.md`` and ``rl_study.png`` from a report."""
-    out.mkdir(parents=True, exist_ok=True)
-    s = report["settings"]
-    title = (f"BlockTilt-v0, mis-modelled light block: base {s['base']}, {len(s['seeds'])} seeds, "
-             f"{s['eval_episodes']} fixed evaluation episodes")
-    plot(report["aggregate"], report["base"], out / "rl_study.png", title)
-    (out / "rl_study.md").write_text(markdown(report))
-
+            finished(run_job(job))
+    timing["wall_time_s"] = time.perf_counter() - start
+    timing["load_average_end"] = list(os.getloadavg())
+    (raw_dir / "timing.json").write_text(_json(timing))
+    return [*(raw_dir / f"{name}.json" for name in ("manifest", "base", *manifest["runs"], "timing")),
+            *render(raw_dir, out)]

@@ -1,31 +1,25 @@
 """RL study: residual SAC against SAC from scratch and the base agent (:mod:`agents.experiments.rl_study`).
 
-Writes ``rl_study.json`` (all numbers and settings), ``rl_study.md`` and ``rl_study.png``
-into ``--out`` (default ``outputs/rl_study``); ``--docs`` writes the committed study in
-``docs/`` instead. Examples::
+Writes the raw results (``rl_study_raw/``: the manifest with the commit and the configs'
+hash, every run's evaluation episodes, the times) and, from them, ``rl_study.json``,
+``rl_study.md`` and ``rl_study.png`` into ``--out`` (default ``outputs/rl_study``);
+``--docs`` writes the committed study in ``docs/`` instead. The study refuses a checkout
+with uncommitted or untracked files unless ``--allow-dirty`` (then it records the diff).
+Examples::
 
     python scripts/study_rl.py                      # base qp (the paper's agent)
     python scripts/study_rl.py --base scripted --workers 2
-    python scripts/study_rl.py --render docs/rl_study.json   # only re-render the page and the plot
+    python scripts/study_rl.py --render docs/rl_study_raw --docs   # regenerate docs/ from the raw results
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from agents.experiments.rl_study import (
-    EVAL_SEED,
-    METHODS,
-    markdown,
-    run_study,
-    study_settings,
-    write_pages,
-    write_report,
-)
+from agents.experiments.rl_study import EVAL_SEED, METHODS, DirtyTreeError, render, run_study, study_settings
 from suction_gym.cli import UsageError, run
 
 #: Where the committed study lives (``--docs``).
@@ -60,10 +54,11 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--runs-dir", default="outputs/rl_study", help="the runs' folders (models, logs)")
     p.add_argument("--progress", action="store_true", help="progress bars (workers 1)")
     p.add_argument("--note", action="append", default=[], help="a paragraph for the page's Notes (repeatable)")
-    p.add_argument("--reuse", default=None, metavar="JSON",
-                   help="take finished runs from an earlier rl_study.json whose settings for them match")
-    p.add_argument("--render", default=None, metavar="JSON",
-                   help="only rewrite rl_study.md and rl_study.png into the output folder from an rl_study.json")
+    p.add_argument("--allow-dirty", action="store_true",
+                   help="run from a checkout with uncommitted or untracked files (the diff is recorded)")
+    p.add_argument("--render", default=None, metavar="RAW_DIR",
+                   help="only regenerate rl_study.{json,md,png} into the output folder from a raw results folder "
+                        "(rl_study_raw/ of an earlier study)")
     return p
 
 
@@ -72,8 +67,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser().parse_args(argv)
     out = DOCS_DIR if args.docs else Path(args.out or "outputs/rl_study")
     if args.render:
-        write_pages(json.loads(Path(args.render).read_text()), out)
-        print(f"wrote {out / 'rl_study.md'} and {out / 'rl_study.png'}")
+        try:
+            files = render(args.render, out)
+        except (ValueError, KeyError) as error:
+            raise UsageError(f"--render {args.render}: not a raw results folder of this version ({error})") from error
+        print(f"wrote {', '.join(str(f) for f in files)}")
         return 0
     try:
         net_arch = [int(n) for n in args.net_arch.split(",")]
@@ -89,10 +87,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         runs_dir=args.runs_dir, progress=args.progress, residual_config=args.residual_config,
         scratch_config=args.scratch_config)
     command = " ".join(argv if argv is not None else sys.argv[1:])
-    report = run_study(settings, args.methods, args.reuse, args.note, command)
-    files = write_report(report, out)
-    print(markdown(report))
-    print(f"wrote {', '.join(str(f) for f in files)} in {report['wall_time_min']:.1f} min")
+    try:
+        files = run_study(settings, out, args.methods, args.note, command, allow_dirty=args.allow_dirty)
+    except DirtyTreeError as error:
+        raise UsageError(str(error)) from error
+    print((out / "rl_study.md").read_text())
+    print(f"wrote {', '.join(str(f) for f in files)}")
     return 0
 
 

@@ -1,0 +1,84 @@
+"""The RL study (agents.experiments.rl_study): reproducible by construction, raw results, regeneration."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+from pathlib import Path
+
+import pytest
+
+from agents.experiments import rl_study
+from agents.experiments.cli import study_rl
+
+#: A two-seed micro-study on the scripted base: seconds, every code path of the full one.
+MICRO = {"base": "scripted", "seeds": [0, 1], "residual_steps": 60, "scratch_steps": 60, "eval_every": 30,
+         "eval_episodes": 2, "nominal_episodes": 1, "burn_in_steps": 30, "learning_starts": 20, "net_arch": [8, 8],
+         "batch_size": 16}
+
+
+def _micro(runs: Path, **extra) -> dict:
+    return rl_study.study_settings(**{**MICRO, "runs_dir": str(runs), **extra})
+
+
+def _files(folder: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(folder)): p.read_bytes() for p in sorted(folder.rglob("*.json"))}
+
+
+def test_a_micro_study_twice_gives_identical_json_and_regenerates_from_its_raw_results(tmp_path: Path) -> None:
+    a = rl_study.run_study(_micro(tmp_path / "runs_a"), tmp_path / "a", allow_dirty=True)
+    rl_study.run_study(_micro(tmp_path / "runs_b"), tmp_path / "b", allow_dirty=True)
+    first, second = _files(tmp_path / "a"), _files(tmp_path / "b")
+    varying = {"rl_study_raw/manifest.json", "rl_study_raw/timing.json"}  # start time, durations
+    assert sorted(first) == sorted(second) == sorted(
+        ["rl_study.json", *(f"rl_study_raw/{n}.json" for n in
+                            ("manifest", "timing", "base", "scratch_s0", "scratch_s1", "residual_s0", "residual_s1"))])
+    for name in sorted(set(first) - varying):
+        assert first[name] == second[name], f"{name} differs between two runs of the same study"
+    assert all(p.is_file() for p in a)
+
+    # every evaluation episode's seed and outcome, per point, beside the summary
+    raw = json.loads((tmp_path / "a/rl_study_raw/residual_s1.json").read_text())
+    assert [p["steps"] for p in raw["curve"]] == [0, 30, 60]
+    assert [e["seed"] for e in raw["curve"][0]["episodes"]] == [rl_study.EVAL_SEED, rl_study.EVAL_SEED + 1]
+    assert set(raw["curve"][0]["episodes"][0]) == set(rl_study.EPISODE_KEYS)
+    base = json.loads((tmp_path / "a/rl_study_raw/base.json").read_text())
+    assert raw["curve"][0]["episodes"] == base["episodes"]  # the untrained residual is the base agent
+
+    manifest = json.loads((tmp_path / "a/rl_study_raw/manifest.json").read_text())
+    commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=rl_study.REPO_ROOT, capture_output=True,
+                            text=True).stdout.strip()
+    assert manifest["provenance"]["commit"] == commit
+    assert manifest["config_hash"] == rl_study.config_hash(_micro(tmp_path / "runs_a"), rl_study.METHODS)
+    # the hash follows the resolved configs, not where the runs go or how many workers run them
+    assert manifest["config_hash"] == rl_study.config_hash(_micro(tmp_path / "runs_c", workers=2), rl_study.METHODS)
+    assert manifest["config_hash"] != rl_study.config_hash(_micro(tmp_path / "runs_a", alpha=0.2), rl_study.METHODS)
+
+    # one command regenerates the summary, the page and the plot from the raw results: the same bytes
+    summary = (tmp_path / "a/rl_study.json").read_bytes()
+    assert study_rl.main(["--render", str(tmp_path / "a/rl_study_raw"), "--out", str(tmp_path / "again")]) == 0
+    assert (tmp_path / "again/rl_study.json").read_bytes() == summary
+    assert (tmp_path / "again/rl_study.md").read_text() == (tmp_path / "a/rl_study.md").read_text()
+    report = json.loads(summary)
+    per_seed = report["aggregate"]["residual"]["per_seed"]
+    assert [p["seed"] for p in per_seed] == [0, 1] and all("p_value" in p["vs_base"] for p in per_seed)
+    assert report["verdicts"]["residual_start_equals_base"]
+
+
+def test_the_study_refuses_a_dirty_tree_unless_allowed(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(rl_study, "_git", lambda *args: "abc\n" if args[0] == "rev-parse" else " M agents/x.py\n"
+                        if args[0] == "status" else "diff --git a/agents/x.py\n")
+    with pytest.raises(rl_study.DirtyTreeError, match="agents/x.py"):
+        rl_study.provenance()
+    assert not (tmp_path / "out").exists()
+    with pytest.raises(rl_study.DirtyTreeError):
+        rl_study.run_study(_micro(tmp_path / "runs"), tmp_path / "out")
+    assert not (tmp_path / "out").exists()  # refused before anything ran or was written
+    record = rl_study.provenance(allow_dirty=True)
+    assert record["dirty"] and record["changed"] == ["agents/x.py"] and record["diff"].startswith("diff --git")
+
+
+def test_render_of_a_folder_without_raw_results_is_a_user_error(tmp_path: Path,
+                                                                capsys: pytest.CaptureFixture[str]) -> None:
+    assert study_rl.cli(["--render", str(tmp_path), "--out", str(tmp_path / "o")]) == 2
+    assert "manifest.json" in capsys.readouterr().err
