@@ -11,6 +11,7 @@ figures (:mod:`agents.experiments.figures`).
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import re
@@ -24,8 +25,8 @@ import numpy as np
 
 import suction_gym  # noqa: F401  (registers the environments)
 from agents.registry import make_agent
-from suction_gym.cli import progress_bar
 from suction_gym.evaluation import markdown_table, run_episodes, strip_traces, summarise_episodes
+from suction_gym.evaluation.parallel import run_tasks
 from suction_gym.evaluation.summary import format_failures
 
 ENV_ID = "suction_gym/BlockTilt-v0"
@@ -187,38 +188,74 @@ def _true_bend(step: dict[str, Any]) -> float | None:
     return float(step["info"]["cup_bend"])
 
 
-def run_baselines(scenarios: list[BaselineScenario], episodes: int, seed: int, target_angle_deg: float,
-                  bar: Any | None = None) -> tuple[list[dict[str, Any]], dict[str, list[dict[str, Any]]]]:
-    """Every comparison row with its own agent (each agent built once, reused across its rows)."""
-    agents: dict[str, Any] = {}
-    rows, runs_by_name = [], {}
-    recorder = BaselineRecorder()
-    for scenario in scenarios:
-        if scenario.agent not in agents:
-            agents[scenario.agent] = scenario.factory() if scenario.factory else make_agent(scenario.agent)
-        agent = agents[scenario.agent]
-        env = gym.make(ENV_ID, target_angle_deg=target_angle_deg, **scenario.env_kwargs)
-        try:
-            runs = run_episodes(env, agent, range(seed, seed + episodes), recorder, bar)
-        finally:
-            env.close()
-        runs_by_name[scenario.name] = runs
-        row = summarise_episodes(runs, scenario.name)
-        row.update(_baseline_row_extra(scenario, runs, agent))
-        rows.append(row)
-        _log_row(bar, row)
-    return rows, runs_by_name
+#: Agents built in this process, by their spec: a worker reuses them across its tasks, as a serial run does.
+_AGENTS: dict[tuple[str, str | None, str | None], Any] = {}
 
 
-def _log_row(bar: Any | None, row: dict[str, Any]) -> None:
-    """A line per finished scenario when the progress bar is off (output to a file or a pipe)."""
-    if bar is not None and getattr(bar, "disable", False):
-        print(f"{row['scenario']}: {row['episodes']} episodes, success {row['success_rate']:.0%}, final angle "
-              f"{row['final_angle_mean_deg']:.2f} ± {row['final_angle_std_deg']:.2f} deg, failures "
-              f"{format_failures(row['failures'])}", flush=True)
+def _agent(agent: str, model: str | None, factory: Callable[[], Any] | None, calibration: Any = None,
+           calibration_label: str | None = None) -> Any:
+    """The agent of a task: the registry's ``agent`` (with ``model``, and its cup model from
+    ``calibration`` when given) or ``factory()``, built once per process."""
+    key = (agent, model, calibration_label if calibration is not None else None)
+    if key not in _AGENTS:
+        if factory is not None:
+            _AGENTS[key] = factory()
+        elif calibration is not None:
+            _AGENTS[key] = make_agent(agent, model, calibration=calibration)
+        else:
+            _AGENTS[key] = make_agent(agent, model)
+    return _AGENTS[key]
 
 
-def _baseline_row_extra(scenario: BaselineScenario, runs: list[dict[str, Any]], agent: Any) -> dict[str, Any]:
+@dataclass(frozen=True)
+class EpisodeTask:
+    """One episode of one scenario of the suite: everything it needs, so it runs alike in any process."""
+
+    scenario: str
+    agent: str
+    env_kwargs: dict[str, Any]
+    seed: int
+    target_angle_deg: float
+    model: str | None = None
+    factory: Callable[[], Any] | None = None
+    baseline: bool = False  # record the comparison rows' quantities (BaselineRecorder)
+    calibration: Any = None  # the data the agent's cup model is built from (None: its default)
+    calibration_label: str | None = None
+
+
+def run_episode_task(task: EpisodeTask) -> dict[str, Any]:
+    """The episode of ``task`` (with its trace); a comparison row's also says its agent's planning time."""
+    agent = _agent(task.agent, task.model, task.factory, task.calibration, task.calibration_label)
+    env = gym.make(ENV_ID, target_angle_deg=task.target_angle_deg, **task.env_kwargs)
+    try:
+        episode = run_episodes(env, agent, [task.seed], BaselineRecorder() if task.baseline else None)[0]
+    finally:
+        env.close()
+    plan = getattr(agent, "plan", None)
+    if task.baseline and plan is not None and hasattr(plan, "planning_time"):
+        episode["planning_time_s"] = float(plan.planning_time)
+    return episode
+
+
+def suite_tasks(scenarios: list[tuple[str, dict[str, Any]]], baselines: list[BaselineScenario], agent_name: str,
+                model: str | None, episodes: int, seed: int, target_angle_deg: float) -> list[EpisodeTask]:
+    """One task per scenario and episode seed: the agent's scenarios, then the comparison rows."""
+    seeds = range(seed, seed + episodes)
+    tasks = [EpisodeTask(name, agent_name, kwargs, s, target_angle_deg, model=model)
+             for name, kwargs in scenarios for s in seeds]
+    tasks += [EpisodeTask(b.name, b.agent, b.env_kwargs, s, target_angle_deg, factory=b.factory, baseline=True)
+              for b in baselines for s in seeds]
+    return tasks
+
+
+def baseline_row(scenario: BaselineScenario, runs: list[dict[str, Any]]) -> dict[str, Any]:
+    """A comparison row's summary from its episodes."""
+    row = summarise_episodes(runs, scenario.name)
+    row.update(_baseline_row_extra(scenario, runs))
+    return row
+
+
+def _baseline_row_extra(scenario: BaselineScenario, runs: list[dict[str, Any]]) -> dict[str, Any]:
     out: dict[str, Any] = {"agent": scenario.agent, "note": scenario.note,
                            "max_push_N": float(max(e["max_push_N"] for e in runs))}
     for key in ("min_planned_finger_normal_N", "max_bend_estimated_deg", "max_bend_true_deg"):
@@ -227,9 +264,9 @@ def _baseline_row_extra(scenario: BaselineScenario, runs: list[dict[str, Any]], 
             out[key] = float(min(values) if key.startswith("min") else max(values))
     if any("plan_failures" in e for e in runs):
         out["plan_failures"] = int(sum(e.get("plan_failures", 0) for e in runs))
-    plan = getattr(agent, "plan", None)
-    if plan is not None and hasattr(plan, "planning_time"):
-        out["planning_time_s"] = float(plan.planning_time)
+    times = [e["planning_time_s"] for e in runs if "planning_time_s" in e]
+    if times:
+        out["planning_time_s"] = float(times[-1])
     return out
 
 def baseline_table(rows: list[dict[str, Any]]) -> str:
@@ -354,7 +391,8 @@ def select_scenarios(only: re.Pattern[str] | None, baselines: bool = True, targe
 def run_paper_suite(agent_name: str, out: Path, episodes: int = 10, seed: int = 0, target_angle_deg: float = 60.0,
                     only: re.Pattern[str] | None = None, baselines: bool = True, model: str | None = None,
                     json_path: Path | None = None, calibration: Any = None,
-                    calibration_label: str | None = None) -> SuiteReport:
+                    calibration_label: str | None = None, ray: str | None = None,
+                    workers: int | None = None) -> SuiteReport:
     """Every scenario of the suite (and, with ``baselines``, the comparison rows): results, tables, figures.
 
     Episodes use seeds ``seed, seed + 1, ...``; ``only`` keeps the scenarios and rows
@@ -364,36 +402,40 @@ def run_paper_suite(agent_name: str, out: Path, episodes: int = 10, seed: int = 
     the suite's scenarios run a second time with the agent's cup model built from it,
     as rows ``"<scenario> [cup model: <calibration_label>]"``, and
     :func:`calibration_comparison` tables them beside the simulated rig's model.
+    Every episode is a task of its own (:func:`run_episode_task`), run serially or on
+    Ray (``ray`` "local" or a cluster address, ``workers`` CPUs of a local Ray;
+    :func:`suction_gym.evaluation.parallel.run_tasks`): the results are the same.
     """
     from agents.experiments.figures import baseline_figures, suite_figures
 
     scenarios, comparison_rows = select_scenarios(only, baselines, target_angle_deg)
     if not scenarios and not comparison_rows:
         raise ValueError(f"no scenario of the paper suite matches {only.pattern if only else None!r}")
+    if scenarios:
+        _agent(agent_name, model, None)  # a bad agent or model fails here, before any task runs
     out.mkdir(parents=True, exist_ok=True)
-    rows, runs_by_name = [], {}
-    agent = make_agent(agent_name, model) if scenarios else None
-    seeds = range(seed, seed + episodes)
     label = calibration_label or "given data"
-    runs_given: list[tuple[str, Any]] = [("", agent)]
-    if calibration is not None and scenarios:
-        runs_given.append((f" [cup model: {label}]", make_agent(agent_name, model, calibration=calibration)))
+    with_calibration = calibration is not None and bool(scenarios)
+    tasks = suite_tasks(scenarios, comparison_rows, agent_name, model, episodes, seed, target_angle_deg)
+    suffix = f" [cup model: {label}]"
+    if with_calibration:
+        tasks += [dataclasses.replace(t, scenario=t.scenario + suffix, calibration=calibration,
+                                      calibration_label=label)
+                  for t in suite_tasks(scenarios, [], agent_name, model, episodes, seed, target_angle_deg)]
+    episodes_run = run_tasks(run_episode_task, tasks, ray=ray, workers=workers, desc=f"suite paper ({agent_name})",
+                             unit="episode")
+    grouped: dict[str, list[dict[str, Any]]] = {}
+    for task, episode in zip(tasks, episodes_run, strict=True):
+        grouped.setdefault(task.scenario, []).append(episode)
+    names = [name for name, _ in scenarios] + ([name + suffix for name, _ in scenarios] if with_calibration else [])
+    runs_by_name = {name: grouped[name] for name in names}
+    rows = [summarise_episodes(runs_by_name[name], name) for name in names]
+    baseline_runs = {b.name: grouped[b.name] for b in comparison_rows}
+    baseline_rows = [baseline_row(b, baseline_runs[b.name]) for b in comparison_rows]
     calibration_rows: list[tuple[dict[str, Any], dict[str, Any]]] = []
-    with progress_bar((len(scenarios) * len(runs_given) + len(comparison_rows)) * episodes,
-                      f"suite paper ({agent_name})", "episode") as bar:
-        for suffix, scenario_agent in runs_given:
-            for name, kwargs in scenarios:
-                env = gym.make(ENV_ID, target_angle_deg=target_angle_deg, **kwargs)
-                try:
-                    runs_by_name[name + suffix] = run_episodes(env, scenario_agent, seeds, bar=bar)
-                finally:
-                    env.close()
-                rows.append(summarise_episodes(runs_by_name[name + suffix], name + suffix))
-                _log_row(bar, rows[-1])
-        baseline_rows, baseline_runs = run_baselines(comparison_rows, episodes, seed, target_angle_deg, bar)
-    if len(runs_given) > 1:
+    if with_calibration:
         by_name = {row["scenario"]: row for row in rows}
-        calibration_rows = [(by_name[name], by_name[name + runs_given[1][0]]) for name, _ in scenarios]
+        calibration_rows = [(by_name[name], by_name[name + suffix]) for name, _ in scenarios]
     results: dict[str, Any] = {"suite": "paper", "agent": agent_name, "rows": rows,
                                "episodes": {name: strip_traces(runs) for name, runs in runs_by_name.items()}}
     if calibration_rows:

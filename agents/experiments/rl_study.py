@@ -49,6 +49,7 @@ from typing import Any
 import numpy as np
 
 from suction_gym.evaluation import run_episodes
+from suction_gym.evaluation.parallel import describe, run_tasks
 
 ENV_ID = "suction_gym/BlockTilt-v0"
 LIGHT_MASS = 0.108  # kg, the light block's nominal mass
@@ -432,8 +433,10 @@ def read_raw(raw_dir: str | Path) -> dict[str, Any]:
     runs = [json.loads((raw_dir / f"{name}.json").read_text()) for name in manifest["runs"]]
     timing_file = raw_dir / "timing.json"
     timing = json.loads(timing_file.read_text()) if timing_file.is_file() else {}
+    measured_file = raw_dir / "measurements.json"
+    measured = json.loads(measured_file.read_text()) if measured_file.is_file() else {}
     return {"manifest": manifest, "timing": timing, "base": json.loads((raw_dir / "base.json").read_text()),
-            "runs": runs}
+            "runs": runs, "measurements": [measured[k] for k in sorted(measured)]}
 
 
 def summary(raw: dict[str, Any]) -> dict[str, Any]:
@@ -497,8 +500,9 @@ def _pct_ci(ci: Sequence[float]) -> str:
     return f"[{100 * ci[0]:+.0f}, {100 * ci[1]:+.0f}] pp"
 
 
-def markdown(report: dict[str, Any], manifest: dict[str, Any], timing: dict[str, Any], raw_dir: str) -> str:
-    """The study's Markdown page from its summary, manifest and timing."""
+def markdown(report: dict[str, Any], manifest: dict[str, Any], timing: dict[str, Any], raw_dir: str,
+             measurements: Sequence[dict[str, Any]] = ()) -> str:
+    """The study's Markdown page from its summary, manifest, timing and benchmark measurements."""
     s, agg, base, v = report["settings"], report["aggregate"], report["base"], report["verdicts"]
     runtime = manifest.get("runtime", {})
     lines = ["# RL study: residual SAC against SAC from scratch and the base agent", ""]
@@ -616,7 +620,7 @@ def markdown(report: dict[str, Any], manifest: dict[str, Any], timing: dict[str,
                          f"{p['nominal']['success_rate']:.0%} | {p['nominal']['final_error_deg_mean']:.2f} |")
     if manifest.get("notes"):
         lines += ["", "## Notes", ""] + [f"- {note}" for note in manifest["notes"]]
-    lines += ["", "## Budget and cost", ""]
+    lines += ["", "## Cost and scaling", ""]
     runs_timing = timing.get("runs", {})
     for method in METHODS:
         if method not in agg:
@@ -630,9 +634,26 @@ def markdown(report: dict[str, Any], manifest: dict[str, Any], timing: dict[str,
         else:
             lines.append(f"- {LABELS[method]}: {steps:,} env steps per seed (no timing recorded).")
     if wall:
-        lines.append(f"- Whole study: {wall / 60:.1f} min wall time with {runtime.get('workers', 1)} worker(s).")
+        lines.append(f"- Whole study: {wall / 60:.1f} min wall time ({runtime.get('backend', 'serial')}).")
+    for item in measurements:
+        lines += ["", f"**{item['title']}** (`{item['command']}`, {item['date']}):", "", *item["lines"]]
     lines.append("")
     return "\n".join(lines)
+
+
+def record_measurement(raw_dir: str | Path, key: str, title: str, command: str, lines: Sequence[str]) -> Path:
+    """Add (or replace) a benchmark's printed figures in ``raw_dir/measurements.json``.
+
+    The study's page shows them under "Cost and scaling" when it is rendered: the
+    benchmarks (``scripts/bench_ray.py``, ``scripts/bench_train.py``) measure what the
+    study's own runs cannot, each in one run of its own.
+    """
+    path = Path(raw_dir) / "measurements.json"
+    data = json.loads(path.read_text()) if path.is_file() else {}
+    data[key] = {"title": title, "command": command, "date": time.strftime("%Y-%m-%d", time.gmtime()),
+                 "lines": list(lines)}
+    path.write_text(_json(data))
+    return path
 
 
 def render(raw_dir: str | Path, out: str | Path) -> list[Path]:
@@ -646,7 +667,8 @@ def render(raw_dir: str | Path, out: str | Path) -> list[Path]:
     title = (f"BlockTilt-v0, mis-modelled light block: base {s['base']}, {len(s['seeds'])} seeds, "
              f"{s['eval_episodes']} fixed evaluation episodes")
     plot(report["aggregate"], report["base"], out / "rl_study.png", title)
-    (out / "rl_study.md").write_text(markdown(report, raw["manifest"], raw["timing"], raw_dir.name))
+    (out / "rl_study.md").write_text(markdown(report, raw["manifest"], raw["timing"], raw_dir.name,
+                                              raw["measurements"]))
     return [out / "rl_study.json", out / "rl_study.md", out / "rl_study.png"]
 
 
@@ -655,18 +677,22 @@ def study_settings(base: str = "qp", seeds: Sequence[int] = (0, 1, 2), residual_
                    scratch_steps: int = 36_000, eval_every: int = 3_000, eval_episodes: int = 30,
                    eval_seed: int = EVAL_SEED, nominal_episodes: int = 5, alpha: float = 0.1,
                    burn_in_steps: int = 2_000, learning_starts: int = 500, net_arch: Sequence[int] = (64, 64),
-                   batch_size: int = 128, workers: int = 1, runs_dir: str = "outputs/rl_study",
+                   batch_size: int = 128, workers: int | None = None, runs_dir: str = "outputs/rl_study",
                    progress: bool = False, residual_config: str | None = None,
-                   scratch_config: str | None = None) -> dict[str, Any]:
-    """The study's settings (recorded in its manifest; the command line's defaults)."""
+                   scratch_config: str | None = None, ray: str | None = None) -> dict[str, Any]:
+    """The study's settings (recorded in its manifest; the command line's defaults).
+
+    ``ray`` None runs the runs one after the other in this process; "local" or a cluster
+    address runs each as a Ray task (``workers``: CPUs of a local Ray), with the same results.
+    """
     return {
         "base": base, "seeds": list(seeds), "residual_steps": residual_steps,
         "scratch_steps": scratch_steps, "eval_every": eval_every, "eval_episodes": eval_episodes,
         "eval_seed": eval_seed,
         "nominal_episodes": nominal_episodes, "alpha": alpha, "burn_in_steps": burn_in_steps,
         "learning_starts": learning_starts, "net_arch": [int(n) for n in net_arch],
-        "batch_size": batch_size, "workers": workers, "runs_dir": runs_dir,
-        "progress": progress and workers == 1, "ranges": STUDY_RANGES,
+        "batch_size": batch_size, "workers": workers, "runs_dir": runs_dir, "ray": ray,
+        "progress": progress and ray is None, "ranges": STUDY_RANGES,
         "residual_config": residual_config, "scratch_config": scratch_config,
     }
 
@@ -695,7 +721,7 @@ def run_study(settings: dict[str, Any], out: str | Path, methods: Sequence[str] 
     manifest = {
         "format": RAW_FORMAT, "provenance": record, "config_hash": config_hash(settings, methods),
         "settings": hashed_settings(settings), "methods": list(methods),
-        "runtime": {"workers": settings["workers"], "backend": "serial" if settings["workers"] == 1 else "processes"},
+        "runtime": {"workers": settings["workers"], "backend": describe(settings["ray"], settings["workers"])},
         "runs": [f"{j['method']}_s{j['seed']}" for j in jobs], "command": command, "notes": list(notes),
         "started": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
         "machine": {"cpus": multiprocessing.cpu_count(), "python": platform.python_version()},
@@ -713,13 +739,8 @@ def run_study(settings: dict[str, Any], out: str | Path, methods: Sequence[str] 
         timing["runs"][name] = result["timing"]
         print(f"done: {name} in {result['timing']['time_s'] / 60:.1f} min", flush=True)
 
-    if settings["workers"] > 1:
-        with multiprocessing.get_context("spawn").Pool(settings["workers"], maxtasksperchild=1) as pool:
-            for result in pool.imap_unordered(run_job, jobs):
-                finished(result)
-    else:
-        for job in jobs:
-            finished(run_job(job))
+    run_tasks(run_job, jobs, ray=settings["ray"], workers=settings["workers"], desc="RL study", unit="run",
+              on_result=lambda _, result: finished(result))
     timing["wall_time_s"] = time.perf_counter() - start
     timing["load_average_end"] = list(os.getloadavg())
     (raw_dir / "timing.json").write_text(_json(timing))

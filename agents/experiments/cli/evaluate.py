@@ -8,6 +8,8 @@ The README's main job. Examples::
     python scripts/evaluate.py --agent qp --suite paper --episodes 1   # the paper's experiments + figures
     python scripts/evaluate.py --suite paper --only "open loop|point finger"  # some rows only
     python scripts/evaluate.py --agent qp --calibration real_cup_calibration.json  # the agent's cup model from a file
+    python scripts/evaluate.py --suite paper --ray --workers 2     # on a Ray started here, 2 CPUs
+    python scripts/evaluate.py --suite paper --ray HEAD:6379       # on a running Ray cluster
 
 Writes ``results.json`` and ``results.md`` into ``--out`` (default ``outputs/evaluate``).
 ``--suite paper`` also runs the paper's comparisons (Sec. 7.4) with their own agents:
@@ -133,6 +135,12 @@ def parser() -> argparse.ArgumentParser:
                    help="with --suite: run only the scenarios whose name matches")
     p.add_argument("--no-baselines", action="store_true",
                    help="with --suite paper: leave out the comparison rows (open loop, point finger, large bend)")
+    p.add_argument("--ray", nargs="?", const="local", default=None, metavar="ADDRESS",
+                   help="run the episodes as Ray tasks (pip install -e \".[cluster]\"): alone, on a Ray started on "
+                        "this machine; with ADDRESS (HOST:PORT or auto), on that running cluster. Same results as "
+                        "without")
+    p.add_argument("--workers", type=int, default=None,
+                   help="with --ray (local): the local Ray's CPUs, one episode each (default: all of this machine's)")
     return p
 
 
@@ -148,6 +156,17 @@ def _check(args: argparse.Namespace) -> re.Pattern[str] | None:
         raise UsageError("--only and --no-baselines apply to --suite only")
     if args.suite is not None and args.env == "real":
         raise UsageError("--suite runs in simulation only; leave out --env real")
+    if args.ray is not None and args.env == "real":
+        raise UsageError("--ray runs simulated episodes only; leave out --env real")
+    if args.workers is not None and args.ray != "local":
+        raise UsageError("--workers sets the CPUs of a local Ray: use it with --ray alone (a cluster has its own)")
+    if args.workers is not None and args.workers < 1:
+        raise UsageError(f"--workers must be at least 1, got {args.workers}")
+    if args.ray is not None:
+        from suction_gym.evaluation.parallel import ray_available
+
+        if not ray_available():
+            raise UsageError('--ray needs the ray package: pip install -e ".[cluster]"')
     if args.suite is not None and args.effector not in (None, "suction_cup"):
         raise UsageError("--suite paper runs the suction cup (its point-finger rows bring their own agent); "
                          "leave out --effector")
@@ -192,10 +211,23 @@ def main(argv: Sequence[str] | None = None) -> int:
             + "".join(f" {k}={v}" for k, v in perturbation.items())
     try:
         seeds = range(args.seed, args.seed + args.episodes)
-        with progress_bar(args.episodes, name, "episode") as bar, contextlib.ExitStack() as stack:
-            if args.env == "real":  # a rig that does not answer: which device, host and port, what to check
-                stack.enter_context(explained_connection_errors(env.unwrapped.rig))
-            episodes = run_episodes(env, agent, seeds, bar=bar)
+        if args.ray is not None:
+            from agents.experiments.paper import EpisodeTask, run_episode_task
+            from suction_gym.evaluation.parallel import run_tasks
+
+            kwargs = {"task": args.task, "finger_offset": args.finger_offset, "tilt_direction": args.tilt_direction,
+                      "perturbation": perturbation, "effector": effector}
+            tasks = [EpisodeTask(name, args.agent, kwargs, s, args.target_angle, model=args.model,
+                                 calibration=calibration,
+                                 calibration_label=None if calibration is None else str(args.calibration))
+                     for s in seeds]
+            episodes = run_tasks(run_episode_task, tasks, ray=args.ray, workers=args.workers, desc=name,
+                                 unit="episode")
+        else:
+            with progress_bar(args.episodes, name, "episode") as bar, contextlib.ExitStack() as stack:
+                if args.env == "real":  # a rig that does not answer: which device, host and port, what to check
+                    stack.enter_context(explained_connection_errors(env.unwrapped.rig))
+                episodes = run_episodes(env, agent, seeds, bar=bar)
     finally:
         env.close()
         if twin is not None:
@@ -229,7 +261,7 @@ def _suite(args: argparse.Namespace, only: re.Pattern[str] | None) -> int:
     report = run_paper_suite(args.agent, Path(args.out), args.episodes, args.seed, args.target_angle, only,
                              not args.no_baselines, args.model, Path(args.json) if args.json else None,
                              calibration=calibration, calibration_label=None if calibration is None
-                             else args.calibration.name)
+                             else args.calibration.name, ray=args.ray, workers=args.workers)
     print(report.comparison)
     print(report.table)
     if report.calibration_table:

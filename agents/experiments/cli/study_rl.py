@@ -8,7 +8,8 @@ with uncommitted or untracked files unless ``--allow-dirty`` (then it records th
 Examples::
 
     python scripts/study_rl.py                      # base qp (the paper's agent)
-    python scripts/study_rl.py --base scripted --workers 2
+    python scripts/study_rl.py --base scripted --ray --workers 2   # on a Ray started here, 2 CPUs
+    python scripts/study_rl.py --ray HEAD:6379                     # on a running Ray cluster
     python scripts/study_rl.py --render docs/rl_study_raw --docs   # regenerate docs/ from the raw results
 """
 
@@ -21,6 +22,7 @@ from pathlib import Path
 
 from agents.experiments.rl_study import EVAL_SEED, METHODS, DirtyTreeError, render, run_study, study_settings
 from suction_gym.cli import UsageError, run
+from suction_gym.evaluation.parallel import ray_available
 
 #: Where the committed study lives (``--docs``).
 DOCS_DIR = Path("docs")
@@ -46,13 +48,18 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--residual-config", default=None, help="residual SAC config (configs/train/residual_sac.yaml)")
     p.add_argument("--scratch-config", default=None, help="from-scratch SAC config (configs/train/sac.yaml)")
     p.add_argument("--methods", nargs="+", default=list(METHODS), choices=list(METHODS))
-    p.add_argument("--workers", type=int, default=1, help="parallel processes (one torch thread each)")
+    p.add_argument("--ray", nargs="?", const="local", default=None, metavar="ADDRESS",
+                   help="run the study's runs as Ray tasks (pip install -e \".[cluster]\"): alone, on a Ray started on "
+                        "this machine; with ADDRESS (HOST:PORT or auto), on that running cluster. Same results as "
+                        "without")
+    p.add_argument("--workers", type=int, default=None,
+                   help="with --ray (local): the local Ray's CPUs, one run each (default: all of this machine's)")
     where = p.add_mutually_exclusive_group()
     where.add_argument("--out", default=None, help="folder of rl_study.{json,md,png} (default outputs/rl_study)")
     where.add_argument("--docs", action="store_true",
                        help=f"regenerate the committed study: write into {DOCS_DIR}/ instead of --out")
     p.add_argument("--runs-dir", default="outputs/rl_study", help="the runs' folders (models, logs)")
-    p.add_argument("--progress", action="store_true", help="progress bars (workers 1)")
+    p.add_argument("--progress", action="store_true", help="progress bars of the training runs (without --ray)")
     p.add_argument("--note", action="append", default=[], help="a paragraph for the page's Notes (repeatable)")
     p.add_argument("--allow-dirty", action="store_true",
                    help="run from a checkout with uncommitted or untracked files (the diff is recorded)")
@@ -77,15 +84,20 @@ def main(argv: Sequence[str] | None = None) -> int:
         net_arch = [int(n) for n in args.net_arch.split(",")]
     except ValueError as error:
         raise UsageError(f"--net-arch expects comma-separated layer sizes, got {args.net_arch!r}") from error
-    if args.workers < 1:
+    if args.workers is not None and args.ray != "local":
+        raise UsageError("--workers sets the CPUs of a local Ray: use it with --ray alone (without --ray the runs "
+                         "run one after the other in this process)")
+    if args.workers is not None and args.workers < 1:
         raise UsageError(f"--workers must be at least 1, got {args.workers}")
+    if args.ray is not None and not ray_available():
+        raise UsageError('--ray needs the ray package: pip install -e ".[cluster]"')
     settings = study_settings(
         base=args.base, seeds=args.seeds, residual_steps=args.residual_steps, scratch_steps=args.scratch_steps,
         eval_every=args.eval_every, eval_episodes=args.eval_episodes, eval_seed=args.eval_seed,
         nominal_episodes=args.nominal_episodes, alpha=args.alpha, burn_in_steps=args.burn_in_steps,
         learning_starts=args.learning_starts, net_arch=net_arch, batch_size=args.batch_size, workers=args.workers,
         runs_dir=args.runs_dir, progress=args.progress, residual_config=args.residual_config,
-        scratch_config=args.scratch_config)
+        scratch_config=args.scratch_config, ray=args.ray)
     command = " ".join(argv if argv is not None else sys.argv[1:])
     try:
         files = run_study(settings, out, args.methods, args.note, command, allow_dirty=args.allow_dirty)
