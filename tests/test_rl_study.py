@@ -82,3 +82,15 @@ def test_render_of_a_folder_without_raw_results_is_a_user_error(tmp_path: Path,
                                                                 capsys: pytest.CaptureFixture[str]) -> None:
     assert study_rl.cli(["--render", str(tmp_path), "--out", str(tmp_path / "o")]) == 2
     assert "manifest.json" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_a_study_run_on_two_subprocess_envs_starts_as_the_base_agent(tmp_path: Path) -> None:
+    settings = _micro(tmp_path / "runs", seeds=[0], n_envs=2, gradient_steps=2)
+    config = rl_study.study_config("residual", 0, settings)
+    assert (config.n_envs, config.vec_env, config.hyperparams["gradient_steps"]) == (2, "subproc", 2)
+    rl_study.run_study(settings, tmp_path / "out", methods=["residual"], allow_dirty=True)
+    raw = json.loads((tmp_path / "out/rl_study_raw/residual_s0.json").read_text())
+    base = json.loads((tmp_path / "out/rl_study_raw/base.json").read_text())
+    assert [p["steps"] for p in raw["curve"]] == [0, 30, 60]
+    assert raw["curve"][0]["episodes"] == base["episodes"]  # each env's own base agent, the residual still zero

@@ -162,6 +162,14 @@ def study_config(method: str, seed: int, settings: dict[str, Any]) -> Any:
         "hyperparams": {"buffer_size": max(steps, 1000), "batch_size": settings["batch_size"],
                         "learning_starts": settings["learning_starts"]},
     }
+    # throughput settings (agents.rl.train): several subprocess envs, each with its own base agent, and how
+    # many gradient steps follow how many env steps; absent from studies recorded before they existed
+    n_envs = settings.get("n_envs", 1)
+    if n_envs > 1:
+        override |= {"n_envs": n_envs, "vec_env": "subproc"}
+    for key in ("train_freq", "gradient_steps"):
+        if settings.get(key) is not None:
+            override["hyperparams"][key] = settings[key]
     data = merge(data, override)
     data["env"] = {"id": ENV_ID, "kwargs": {"task": "light"}, "randomize": STUDY_RANGES}
     if method == "residual":
@@ -679,12 +687,18 @@ def study_settings(base: str = "qp", seeds: Sequence[int] = (0, 1, 2), residual_
                    burn_in_steps: int = 2_000, learning_starts: int = 500, net_arch: Sequence[int] = (64, 64),
                    batch_size: int = 128, workers: int | None = None, runs_dir: str = "outputs/rl_study",
                    progress: bool = False, residual_config: str | None = None,
-                   scratch_config: str | None = None, ray: str | None = None) -> dict[str, Any]:
+                   scratch_config: str | None = None, ray: str | None = None, n_envs: int = 1,
+                   train_freq: int | None = None, gradient_steps: int | None = None) -> dict[str, Any]:
     """The study's settings (recorded in its manifest; the command line's defaults).
 
     ``ray`` None runs the runs one after the other in this process; "local" or a cluster
     address runs each as a Ray task (``workers``: CPUs of a local Ray), with the same results.
+    ``n_envs`` > 1 trains each run on that many subprocess envs (each with its own base
+    agent); ``train_freq`` and ``gradient_steps`` override the configs' (None keeps them):
+    with ``n_envs`` envs, ``gradient_steps = n_envs`` keeps one gradient step per env step.
     """
+    if n_envs < 1:
+        raise ValueError(f"n_envs must be at least 1, got {n_envs}")
     return {
         "base": base, "seeds": list(seeds), "residual_steps": residual_steps,
         "scratch_steps": scratch_steps, "eval_every": eval_every, "eval_episodes": eval_episodes,
@@ -694,6 +708,7 @@ def study_settings(base: str = "qp", seeds: Sequence[int] = (0, 1, 2), residual_
         "batch_size": batch_size, "workers": workers, "runs_dir": runs_dir, "ray": ray,
         "progress": progress and ray is None, "ranges": STUDY_RANGES,
         "residual_config": residual_config, "scratch_config": scratch_config,
+        "n_envs": n_envs, "train_freq": train_freq, "gradient_steps": gradient_steps,
     }
 
 

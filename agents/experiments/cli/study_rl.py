@@ -45,6 +45,11 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--learning-starts", type=int, default=500)
     p.add_argument("--net-arch", default="64,64", help="hidden layer sizes, comma-separated")
     p.add_argument("--batch-size", type=int, default=128)
+    p.add_argument("--n-envs", type=int, default=1,
+                   help="training envs per run, each a subprocess with its own base agent")
+    p.add_argument("--train-freq", type=int, default=None, help="env steps (per env) between updates (config's: 1)")
+    p.add_argument("--gradient-steps", type=int, default=None,
+                   help="gradient steps per update (config's: 1; with --n-envs N, N keeps one per env step)")
     p.add_argument("--residual-config", default=None, help="residual SAC config (configs/train/residual_sac.yaml)")
     p.add_argument("--scratch-config", default=None, help="from-scratch SAC config (configs/train/sac.yaml)")
     p.add_argument("--methods", nargs="+", default=list(METHODS), choices=list(METHODS))
@@ -84,6 +89,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         net_arch = [int(n) for n in args.net_arch.split(",")]
     except ValueError as error:
         raise UsageError(f"--net-arch expects comma-separated layer sizes, got {args.net_arch!r}") from error
+    if args.n_envs < 1:
+        raise UsageError(f"--n-envs must be at least 1, got {args.n_envs}")
     if args.workers is not None and args.ray != "local":
         raise UsageError("--workers sets the CPUs of a local Ray: use it with --ray alone (without --ray the runs "
                          "run one after the other in this process)")
@@ -97,7 +104,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         nominal_episodes=args.nominal_episodes, alpha=args.alpha, burn_in_steps=args.burn_in_steps,
         learning_starts=args.learning_starts, net_arch=net_arch, batch_size=args.batch_size, workers=args.workers,
         runs_dir=args.runs_dir, progress=args.progress, residual_config=args.residual_config,
-        scratch_config=args.scratch_config, ray=args.ray)
+        scratch_config=args.scratch_config, ray=args.ray, n_envs=args.n_envs, train_freq=args.train_freq,
+        gradient_steps=args.gradient_steps)
     command = " ".join(argv if argv is not None else sys.argv[1:])
     try:
         files = run_study(settings, out, args.methods, args.note, command, allow_dirty=args.allow_dirty)
