@@ -49,10 +49,11 @@ def test_a_micro_study_twice_gives_identical_json_and_regenerates_from_its_raw_r
     commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=rl_study.REPO_ROOT, capture_output=True,
                             text=True).stdout.strip()
     assert manifest["provenance"]["commit"] == commit
-    assert manifest["config_hash"] == rl_study.config_hash(_micro(tmp_path / "runs_a"), rl_study.METHODS)
+    methods = rl_study.DEFAULT_METHODS
+    assert manifest["config_hash"] == rl_study.config_hash(_micro(tmp_path / "runs_a"), methods)
     # the hash follows the resolved configs, not where the runs go or how many workers run them
-    assert manifest["config_hash"] == rl_study.config_hash(_micro(tmp_path / "runs_c", workers=2), rl_study.METHODS)
-    assert manifest["config_hash"] != rl_study.config_hash(_micro(tmp_path / "runs_a", alpha=0.2), rl_study.METHODS)
+    assert manifest["config_hash"] == rl_study.config_hash(_micro(tmp_path / "runs_c", workers=2), methods)
+    assert manifest["config_hash"] != rl_study.config_hash(_micro(tmp_path / "runs_a", alpha=0.2), methods)
 
     # one command regenerates the summary, the page and the plot from the raw results: the same bytes
     summary = (tmp_path / "a/rl_study.json").read_bytes()
@@ -94,3 +95,31 @@ def test_a_study_run_on_two_subprocess_envs_starts_as_the_base_agent(tmp_path: P
     base = json.loads((tmp_path / "out/rl_study_raw/base.json").read_text())
     assert [p["steps"] for p in raw["curve"]] == [0, 30, 60]
     assert raw["curve"][0]["episodes"] == base["episodes"]  # each env's own base agent, the residual still zero
+
+
+def test_the_nominal_mixture_keeps_the_nominal_task_in_training() -> None:
+    import gymnasium as gym
+
+    from agents.rl.mixture import NominalMixture
+
+    def mixture() -> NominalMixture:
+        return NominalMixture(gym.make(rl_study.ENV_ID, task="light", randomize=rl_study.STUDY_RANGES),
+                              gym.make(rl_study.ENV_ID, task="light"), 0.5)
+
+    a, b = mixture(), mixture()
+    nominal = gym.make(rl_study.ENV_ID, task="light").unwrapped.perturbation
+    drawn = []
+    for episode in range(8):
+        _, info = a.reset(seed=5 if episode == 0 else None)
+        _, info_b = b.reset(seed=5 if episode == 0 else None)
+        assert info["nominal_episode"] == info_b["nominal_episode"]  # the same draws, seeded by reset
+        assert a.unwrapped.perturbation == b.unwrapped.perturbation
+        assert (a.unwrapped.perturbation == nominal) == info["nominal_episode"]
+        drawn.append(info["nominal_episode"])
+    assert 0 < sum(drawn) < len(drawn)  # both kinds of episode
+    settings = _micro(Path("unused"))
+    config = rl_study.study_config("residual_nominal", 0, settings)
+    assert config.env.nominal_fraction == rl_study.NOMINAL_FRACTION and config.residual is not None
+    assert rl_study.study_config("residual", 0, settings).env.nominal_fraction == 0.0
+    with pytest.raises(ValueError, match="nominal fraction"):
+        NominalMixture(a.envs[0], a.envs[1], 1.0)

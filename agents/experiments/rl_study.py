@@ -63,12 +63,19 @@ STUDY_RANGES: dict[str, Any] = {
 }
 EVAL_SEED = 700_000  # evaluation episodes: seeds EVAL_SEED + i (training envs use the run seed); --eval-seed
 NOMINAL_SEED = 800_000
-METHODS = ("scratch", "residual")
+#: Share of nominal episodes in the residual_nominal method's training.
+NOMINAL_FRACTION = 0.25
+METHODS = ("scratch", "residual", "residual_nominal")
+#: The methods a study runs unless told otherwise.
+DEFAULT_METHODS = ("scratch", "residual")
+#: Residual methods: the base agent under a learned correction.
+RESIDUAL_METHODS = ("residual", "residual_nominal")
 #: The shipped training configs, in the checkout (``configs/train``; not part of the installed package).
 TRAIN_CONFIGS = Path(__file__).resolve().parents[2] / "configs" / "train"
 #: The repository the study records (its commit, its uncommitted changes).
 REPO_ROOT = Path(__file__).resolve().parents[2]
-LABELS = {"scratch": "SAC from scratch", "residual": "residual SAC", "base": "base agent"}
+LABELS = {"scratch": "SAC from scratch", "residual": "residual SAC",
+          "residual_nominal": "residual SAC, nominal mixture", "base": "base agent"}
 RAW_DIR = "rl_study_raw"
 #: The raw-results format this module writes and reads.
 RAW_FORMAT = 2
@@ -149,9 +156,10 @@ def study_config(method: str, seed: int, settings: dict[str, Any]) -> Any:
     from agents.rl.train import train_config_from_dict
     from suction_gym.config import load_yaml, merge
 
-    default = TRAIN_CONFIGS / ("residual_sac.yaml" if method == "residual" else "sac.yaml")
-    data = load_yaml(settings[f"{method}_config"] or default)
-    steps = settings["residual_steps"] if method == "residual" else settings["scratch_steps"]
+    residual = method in RESIDUAL_METHODS
+    default = TRAIN_CONFIGS / ("residual_sac.yaml" if residual else "sac.yaml")
+    data = load_yaml(settings["residual_config" if residual else "scratch_config"] or default)
+    steps = settings["residual_steps"] if residual else settings["scratch_steps"]
     override: dict[str, Any] = {
         "n_timesteps": steps,
         "seed": seed,
@@ -172,7 +180,9 @@ def study_config(method: str, seed: int, settings: dict[str, Any]) -> Any:
             override["hyperparams"][key] = settings[key]
     data = merge(data, override)
     data["env"] = {"id": ENV_ID, "kwargs": {"task": "light"}, "randomize": STUDY_RANGES}
-    if method == "residual":
+    if method == "residual_nominal":  # the training mixture keeps the nominal task (agents.rl.mixture)
+        data["env"]["nominal_fraction"] = settings.get("nominal_fraction", NOMINAL_FRACTION)
+    if residual:
         data["residual"] = {**data.get("residual", {}), "base": settings["base"], "alpha": settings["alpha"],
                             "burn_in_steps": settings["burn_in_steps"]}
     return train_config_from_dict(data, where=f"study {method}")
@@ -206,8 +216,8 @@ def run_job(job: dict[str, Any]) -> dict[str, Any]:
     run_dir = Path(settings["runs_dir"]) / f"{method}_s{seed}"
     if run_dir.exists():
         shutil.rmtree(run_dir)  # the study's own run from before
-    eval_base = make_base_agent(settings["base"]) if method == "residual" else None
-    alpha = settings["alpha"] if method == "residual" else 0.0
+    eval_base = make_base_agent(settings["base"]) if method in RESIDUAL_METHODS else None
+    alpha = settings["alpha"] if method in RESIDUAL_METHODS else 0.0
 
     def make_agent(model: Any) -> PolicyAgent:
         return PolicyAgent(model, model.get_vec_normalize_env(), base=eval_base, alpha=alpha, name=method)
@@ -471,7 +481,7 @@ def plot(agg: dict[str, Any], base: dict[str, Any], path: Path, title: str) -> N
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
-    colors = {"scratch": "tab:red", "residual": "tab:blue"}
+    colors = {"scratch": "tab:red", "residual": "tab:blue", "residual_nominal": "tab:green"}
     for method, data in agg.items():
         steps = np.array([r["steps"] for r in data["curve"]]) / 1000.0
         for ax, key, scale in ((axes[0], "success", 100.0), (axes[1], "error", 1.0)):
@@ -580,13 +590,17 @@ def markdown(report: dict[str, Any], manifest: dict[str, Any], timing: dict[str,
             + ("above the base agent on every seed." if v["residual_every_seed_above_base"] else
                "above the base agent on the seed mean, not on every seed." if v["residual_above_base"] else
                "**not above the base agent**."))
+    for method in RESIDUAL_METHODS:
+        if method not in agg:
+            continue
+        a = agg[method]
         lines.append(
-            f"- Nominal task (no perturbation, F/T noise only, {s['nominal_episodes']} episodes): base "
-            f"{base['nominal']['success_rate']:.0%} ({base['nominal']['final_error_deg_mean']:.2f}°), residual SAC "
-            f"{agg['residual']['nominal_success_mean']:.0%} (worst seed {agg['residual']['nominal_success_min']:.0%}, "
-            f"mean error up to {agg['residual']['nominal_error_max']:.2f}°): "
-            + ("never below the base agent's success." if v["residual_nominal_not_below_base"] else
-               "**below the base agent on some seed**."))
+            f"- Nominal task (no perturbation, F/T noise only, {s['nominal_episodes']} episodes), {LABELS[method]}: "
+            f"{a['nominal_success_mean']:.0%} (worst seed {a['nominal_success_min']:.0%}, mean error up to "
+            f"{a['nominal_error_max']:.2f}°) against the base agent's {base['nominal']['success_rate']:.0%} "
+            f"({base['nominal']['final_error_deg_mean']:.2f}°): "
+            + ("never below the base agent's success." if a["nominal_success_min"] >= base["nominal"]["success_rate"]
+               else "**below the base agent on some seed**."))
     if "scratch_final_success" in v:
         lines.append(
             f"- SAC from scratch: {v['scratch_final_success']:.0%} after {v['scratch_steps']:,} steps; "
@@ -634,7 +648,7 @@ def markdown(report: dict[str, Any], manifest: dict[str, Any], timing: dict[str,
         if method not in agg:
             continue
         times = [runs_timing[k] for k in runs_timing if k.startswith(f"{method}_s")]
-        steps = s["residual_steps"] if method == "residual" else s["scratch_steps"]
+        steps = s["residual_steps"] if method in RESIDUAL_METHODS else s["scratch_steps"]
         if times:
             lines.append(f"- {LABELS[method]}: {steps:,} env steps per seed; "
                          f"{np.mean([t['time_s'] for t in times]) / 60:.1f} min per seed with its evaluations, "
@@ -688,7 +702,8 @@ def study_settings(base: str = "qp", seeds: Sequence[int] = (0, 1, 2), residual_
                    batch_size: int = 128, workers: int | None = None, runs_dir: str = "outputs/rl_study",
                    progress: bool = False, residual_config: str | None = None,
                    scratch_config: str | None = None, ray: str | None = None, n_envs: int = 1,
-                   train_freq: int | None = None, gradient_steps: int | None = None) -> dict[str, Any]:
+                   train_freq: int | None = None, gradient_steps: int | None = None,
+                   nominal_fraction: float = NOMINAL_FRACTION) -> dict[str, Any]:
     """The study's settings (recorded in its manifest; the command line's defaults).
 
     ``ray`` None runs the runs one after the other in this process; "local" or a cluster
@@ -696,6 +711,8 @@ def study_settings(base: str = "qp", seeds: Sequence[int] = (0, 1, 2), residual_
     ``n_envs`` > 1 trains each run on that many subprocess envs (each with its own base
     agent); ``train_freq`` and ``gradient_steps`` override the configs' (None keeps them):
     with ``n_envs`` envs, ``gradient_steps = n_envs`` keeps one gradient step per env step.
+    ``nominal_fraction`` is the share of nominal-task episodes in the ``residual_nominal``
+    method's training (:class:`agents.rl.mixture.NominalMixture`).
     """
     if n_envs < 1:
         raise ValueError(f"n_envs must be at least 1, got {n_envs}")
@@ -709,10 +726,11 @@ def study_settings(base: str = "qp", seeds: Sequence[int] = (0, 1, 2), residual_
         "progress": progress and ray is None, "ranges": STUDY_RANGES,
         "residual_config": residual_config, "scratch_config": scratch_config,
         "n_envs": n_envs, "train_freq": train_freq, "gradient_steps": gradient_steps,
+        "nominal_fraction": nominal_fraction,
     }
 
 
-def run_study(settings: dict[str, Any], out: str | Path, methods: Sequence[str] = METHODS,
+def run_study(settings: dict[str, Any], out: str | Path, methods: Sequence[str] = DEFAULT_METHODS,
               notes: Sequence[str] = (), command: str = "", allow_dirty: bool = False) -> list[Path]:
     """Every run of the study and the base agent into ``out``: raw results, then the summary and page.
 

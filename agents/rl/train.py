@@ -55,6 +55,7 @@ from torch import nn
 from tqdm import tqdm
 
 import suction_gym  # noqa: F401  (registers the environments)
+from agents.rl.mixture import NominalMixture
 from agents.rl.policies import CriticBurnIn, zero_init_policy
 from agents.rl.residual import DEFAULT_BASE, ResidualWrapper, make_base_agent
 from suction_gym.config import ConfigError, from_dict, load_yaml
@@ -77,11 +78,14 @@ class EnvConfig:
         id: Gymnasium id.
         kwargs: keyword arguments of ``gymnasium.make`` (task, finger_offset, ...).
         randomize: ``{perturbation key: [low, high]}``, drawn per episode.
+        nominal_fraction: share of training episodes on the nominal task (no
+            randomisation) mixed into the distribution (:class:`agents.rl.mixture.NominalMixture`).
     """
 
     id: str = "suction_gym/BlockTilt-v0"
     kwargs: dict[str, Any] = field(default_factory=dict)
     randomize: dict[str, Any] = field(default_factory=dict)
+    nominal_fraction: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -193,6 +197,8 @@ class TrainConfig:
             raise ConfigError(f"config: need n_timesteps >= 0 and n_envs >= 1, got {self.n_timesteps}, {self.n_envs}")
         if self.vec_env not in ("dummy", "subproc"):
             raise ConfigError(f"config.vec_env must be 'dummy' or 'subproc', got {self.vec_env!r}")
+        if not 0.0 <= self.env.nominal_fraction < 1.0:
+            raise ConfigError(f"config.env.nominal_fraction must be in [0, 1), got {self.env.nominal_fraction}")
         if self.action_noise is not None and self.action_noise.type not in ("normal", "ornstein-uhlenbeck"):
             raise ConfigError(f"config.action_noise.type must be 'normal' or 'ornstein-uhlenbeck', "
                               f"got {self.action_noise.type!r}")
@@ -286,12 +292,18 @@ def _algo_kwargs(config: TrainConfig, n_actions: int) -> dict[str, Any]:
 
 
 def make_env(config: TrainConfig, randomize: Mapping[str, Any] | None = None) -> gym.Env:
-    """One environment of the run: the task (with ``randomize``), residual-wrapped if residual."""
+    """One environment of the run: the task (with ``randomize``), residual-wrapped if residual.
+
+    A training env (``randomize`` None) with ``env.nominal_fraction`` > 0 mixes nominal
+    episodes into the distribution (:class:`~agents.rl.mixture.NominalMixture`).
+    """
     kwargs = dict(config.env.kwargs)
     ranges = config.env.randomize if randomize is None else randomize
     if ranges:
         kwargs["randomize"] = dict(ranges)
     env = gym.make(config.env.id, **kwargs)
+    if randomize is None and ranges and config.env.nominal_fraction > 0.0:
+        env = NominalMixture(env, gym.make(config.env.id, **config.env.kwargs), config.env.nominal_fraction)
     if config.residual is not None:
         base = make_base_agent(config.residual.base, **config.residual.base_kwargs)
         env = ResidualWrapper(env, base, alpha=config.residual.alpha)

@@ -20,7 +20,16 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from agents.experiments.rl_study import EVAL_SEED, METHODS, DirtyTreeError, render, run_study, study_settings
+from agents.experiments.rl_study import (
+    DEFAULT_METHODS,
+    EVAL_SEED,
+    METHODS,
+    NOMINAL_FRACTION,
+    DirtyTreeError,
+    render,
+    run_study,
+    study_settings,
+)
 from suction_gym.cli import UsageError, run
 from suction_gym.evaluation.parallel import ray_available
 
@@ -52,7 +61,10 @@ def parser() -> argparse.ArgumentParser:
                    help="gradient steps per update (config's: 1; with --n-envs N, N keeps one per env step)")
     p.add_argument("--residual-config", default=None, help="residual SAC config (configs/train/residual_sac.yaml)")
     p.add_argument("--scratch-config", default=None, help="from-scratch SAC config (configs/train/sac.yaml)")
-    p.add_argument("--methods", nargs="+", default=list(METHODS), choices=list(METHODS))
+    p.add_argument("--methods", nargs="+", default=list(DEFAULT_METHODS), choices=list(METHODS),
+                   help="residual_nominal: residual SAC trained on a mixture that keeps the nominal task")
+    p.add_argument("--nominal-fraction", type=float, default=NOMINAL_FRACTION,
+                   help="share of nominal episodes in residual_nominal's training")
     p.add_argument("--ray", nargs="?", const="local", default=None, metavar="ADDRESS",
                    help="run the study's runs as Ray tasks (pip install -e \".[cluster]\"): alone, on a Ray started on "
                         "this machine; with ADDRESS (HOST:PORT or auto), on that running cluster. Same results as "
@@ -89,6 +101,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         net_arch = [int(n) for n in args.net_arch.split(",")]
     except ValueError as error:
         raise UsageError(f"--net-arch expects comma-separated layer sizes, got {args.net_arch!r}") from error
+    if not 0.0 <= args.nominal_fraction < 1.0:
+        raise UsageError(f"--nominal-fraction must be in [0, 1), got {args.nominal_fraction}")
     if args.n_envs < 1:
         raise UsageError(f"--n-envs must be at least 1, got {args.n_envs}")
     if args.workers is not None and args.ray != "local":
@@ -105,7 +119,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         learning_starts=args.learning_starts, net_arch=net_arch, batch_size=args.batch_size, workers=args.workers,
         runs_dir=args.runs_dir, progress=args.progress, residual_config=args.residual_config,
         scratch_config=args.scratch_config, ray=args.ray, n_envs=args.n_envs, train_freq=args.train_freq,
-        gradient_steps=args.gradient_steps)
+        gradient_steps=args.gradient_steps, nominal_fraction=args.nominal_fraction)
     command = " ".join(argv if argv is not None else sys.argv[1:])
     try:
         files = run_study(settings, out, args.methods, args.note, command, allow_dirty=args.allow_dirty)
