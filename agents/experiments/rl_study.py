@@ -22,7 +22,8 @@ Reproducible by construction:
 - :func:`render` makes ``rl_study.json`` (the summary, a function of the raw results
   alone: the same runs give the same bytes), ``rl_study.md`` and ``rl_study.png`` from
   that folder, so ``python scripts/study_rl.py --render docs/rl_study_raw --docs``
-  regenerates the committed page.
+  regenerates the committed page; a hand-written ``commentary.md`` and the benchmarks'
+  ``measurements.json`` in that folder (:func:`record_measurement`) are shown on it as such.
 
 The summary's statistics pair every comparison on the same episodes: per seed the
 exact sign test (McNemar) of the final policy against the base agent, a bootstrap
@@ -453,8 +454,10 @@ def read_raw(raw_dir: str | Path) -> dict[str, Any]:
     timing = json.loads(timing_file.read_text()) if timing_file.is_file() else {}
     measured_file = raw_dir / "measurements.json"
     measured = json.loads(measured_file.read_text()) if measured_file.is_file() else {}
+    commentary_file = raw_dir / "commentary.md"
     return {"manifest": manifest, "timing": timing, "base": json.loads((raw_dir / "base.json").read_text()),
-            "runs": runs, "measurements": [measured[k] for k in sorted(measured)]}
+            "runs": runs, "measurements": [measured[k] for k in sorted(measured)],
+            "commentary": commentary_file.read_text() if commentary_file.is_file() else ""}
 
 
 def summary(raw: dict[str, Any]) -> dict[str, Any]:
@@ -519,8 +522,8 @@ def _pct_ci(ci: Sequence[float]) -> str:
 
 
 def markdown(report: dict[str, Any], manifest: dict[str, Any], timing: dict[str, Any], raw_dir: str,
-             measurements: Sequence[dict[str, Any]] = ()) -> str:
-    """The study's Markdown page from its summary, manifest, timing and benchmark measurements."""
+             measurements: Sequence[dict[str, Any]] = (), commentary: str = "") -> str:
+    """The study's Markdown page from its summary, manifest, timing, benchmark measurements and commentary."""
     s, agg, base, v = report["settings"], report["aggregate"], report["base"], report["verdicts"]
     runtime = manifest.get("runtime", {})
     lines = ["# RL study: residual SAC against SAC from scratch and the base agent", ""]
@@ -534,9 +537,8 @@ def markdown(report: dict[str, Any], manifest: dict[str, Any], timing: dict[str,
         f"Run as `python scripts/study_rl.py {manifest.get('command', '')}` from {manifest['started']} at commit "
         f"`{commit[:10]}`{dirty}; resolved configs hash `{report['config_hash'][:12]}`"
         + (f"; {wall / 60:.1f} min wall time" if wall else "")
-        + f" on {runtime.get('backend', 'serial')} with {runtime.get('workers', 1)} worker(s), "
-        f"{manifest.get('machine', {}).get('cpus', '?')} shared cores. Raw results (every evaluation episode's "
-        f"seed and outcome, per run): [`{raw_dir}/`]({raw_dir}/); this page, "
+        + f" ({runtime.get('backend', 'serial')}; {manifest.get('machine', {}).get('cpus', '?')} shared cores). "
+        "Raw results (every evaluation episode's seed and outcome, per run): [`{raw_dir}/`]({raw_dir}/); this page, "
         "[`rl_study.json`](rl_study.json) and the plot are regenerated from them by "
         f"`python scripts/study_rl.py --render docs/{raw_dir} --docs`.",
         "",
@@ -550,11 +552,16 @@ def markdown(report: dict[str, Any], manifest: dict[str, Any], timing: dict[str,
         f"{ranges['friction'][0]}-{ranges['friction'][1]}, F/T bias up to ±{ranges['ft_bias'][1][0]} N and "
         f"±{1e3 * ranges['ft_bias'][1][3]:.0f} N mm per axis, all drawn uniformly per episode.",
         "",
-        f"**Methods**: base agent `{s['base']}`; SAC from scratch (`configs/train/sac.yaml`); residual SAC "
-        f"(`configs/train/residual_sac.yaml`: action clip(a_base + {s['alpha']} a_res, -1, 1), base action in "
-        f"the observation, zero-initialised actor, {s['burn_in_steps']:,}-step critic burn-in). Both SAC "
-        f"variants with net_arch {s['net_arch']}, batch {s['batch_size']}, observation normalisation, "
-        f"learning_starts {s['learning_starts']}; seeds {s['seeds']}. Every {s['eval_every']:,} env steps the "
+        f"**Methods** run here: base agent `{s['base']}`"
+        + ("; SAC from scratch (`configs/train/sac.yaml`)" if "scratch" in report["methods"] else "")
+        + (f"; residual SAC (`configs/train/residual_sac.yaml`: action clip(a_base + {s['alpha']} a_res, -1, 1), "
+           f"base action in the observation, zero-initialised actor, {s['burn_in_steps']:,}-step critic burn-in)"
+           if set(RESIDUAL_METHODS) & set(report["methods"]) else "")
+        + (f"; residual SAC trained on a mixture with {s.get('nominal_fraction', NOMINAL_FRACTION):.0%} nominal "
+           "episodes (`agents.rl.mixture`)" if "residual_nominal" in report["methods"] else "")
+        + f". SAC with net_arch {s['net_arch']}, batch {s['batch_size']}, observation normalisation, "
+        f"learning_starts {s['learning_starts']}, {s.get('n_envs', 1)} training env(s) per run; seeds "
+        f"{s['seeds']}. Every {s['eval_every']:,} env steps the "
         f"current policy runs deterministically on the same {s['eval_episodes']} held-out evaluation episodes "
         f"(seeds {s['eval_seed']}+, never used in training or tuning: the same drawn perturbations for every "
         "method, seed and point); the base agent runs on the same episodes. Success: the reference finished, "
@@ -659,6 +666,8 @@ def markdown(report: dict[str, Any], manifest: dict[str, Any], timing: dict[str,
         lines.append(f"- Whole study: {wall / 60:.1f} min wall time ({runtime.get('backend', 'serial')}).")
     for item in measurements:
         lines += ["", f"**{item['title']}** (`{item['command']}`, {item['date']}):", "", *item["lines"]]
+    if commentary:
+        lines += ["", "## Commentary (written after the run, not generated)", "", commentary.strip()]
     lines.append("")
     return "\n".join(lines)
 
@@ -690,7 +699,7 @@ def render(raw_dir: str | Path, out: str | Path) -> list[Path]:
              f"{s['eval_episodes']} fixed evaluation episodes")
     plot(report["aggregate"], report["base"], out / "rl_study.png", title)
     (out / "rl_study.md").write_text(markdown(report, raw["manifest"], raw["timing"], raw_dir.name,
-                                              raw["measurements"]))
+                                              raw["measurements"], raw["commentary"]))
     return [out / "rl_study.json", out / "rl_study.md", out / "rl_study.png"]
 
 
