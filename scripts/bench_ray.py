@@ -2,9 +2,10 @@
 
 Runs the same episodes (``--only`` scenarios of ``--suite paper``, ``--episodes`` each)
 as Ray tasks on a local Ray with 1 CPU, then on one with 2 CPUs, checks that both give
-the same outcomes, and prints the wall time of each and the speed-up. Each worker
-builds its agent on its first task (as on a cluster), which the times include; Ray's
-start-up is left out. Needs ``pip install -e ".[cluster]"``.
+the same outcomes, and prints the wall time of each and the speed-up, twice: cold (the
+first pass, in which each worker process starts, imports the project and builds its
+agent, as on a fresh cluster) and warm (the same episodes again on the same workers).
+Ray's own start-up is left out. Needs ``pip install -e ".[cluster]"``.
 
     python scripts/bench_ray.py [--episodes 4] [--only "light, table"] [--agent qp] [--record docs/rl_study_raw]
 """
@@ -39,19 +40,23 @@ def main() -> None:
     tasks = suite_tasks(scenarios, baselines, args.agent, None, args.episodes, 0, 60.0)
     if not tasks:
         raise SystemExit(f"--only {args.only!r} matches no scenario")
-    times, outcomes = {}, {}
+    times: dict[tuple[str, int], float] = {}
+    outcomes = []
     for workers in (1, 2):
         with RayConnection("local", workers):
-            start = time.perf_counter()
-            episodes = run_tasks(run_episode_task, tasks, ray="local", workers=workers, desc=f"{workers} worker(s)",
-                                 unit="episode")
-            times[workers] = time.perf_counter() - start
-        outcomes[workers] = json.dumps([{k: v for k, v in e.items() if k not in TIMES} for e in episodes])
-    same = outcomes[1] == outcomes[2]
+            for kind in ("cold", "warm"):
+                start = time.perf_counter()
+                episodes = run_tasks(run_episode_task, tasks, ray="local", workers=workers,
+                                     desc=f"{workers} worker(s), {kind}", unit="episode")
+                times[kind, workers] = time.perf_counter() - start
+                outcomes.append(json.dumps([{k: v for k, v in e.items() if k not in TIMES} for e in episodes]))
+    same = len(set(outcomes)) == 1
     lines = [f"- {len(tasks)} episodes ({len(scenarios) + len(baselines)} scenarios x {args.episodes}, agent "
-             f"{args.agent}) on a local Ray: 1 worker {times[1]:.1f} s, 2 workers {times[2]:.1f} s: speed-up "
-             f"**{times[1] / times[2]:.2f}x**; the same outcomes on both: {'yes' if same else 'NO'}; load average "
-             f"{os.getloadavg()[0]:.1f} on {os.cpu_count()} cores."]
+             f"{args.agent}) on a local Ray, {kind}: 1 worker {times[kind, 1]:.1f} s, 2 workers "
+             f"{times[kind, 2]:.1f} s: speed-up **{times[kind, 1] / times[kind, 2]:.2f}x**"
+             for kind in ("cold", "warm")]
+    lines.append(f"- The same outcomes in all four passes: {'yes' if same else 'NO'}; load average "
+                 f"{os.getloadavg()[0]:.1f} on {os.cpu_count()} cores (shared with other sessions).")
     print("\n".join(lines))
     if args.record:
         from agents.experiments.rl_study import record_measurement
