@@ -16,6 +16,7 @@ import argparse
 import json
 import os
 import re
+import shlex
 import sys
 import time
 
@@ -61,7 +62,7 @@ def main() -> None:
     if args.record:
         from agents.experiments.rl_study import record_measurement
 
-        command = "python scripts/bench_ray.py " + " ".join(sys.argv[1:])
+        command = "python scripts/bench_ray.py " + shlex.join(sys.argv[1:])
         print(f"recorded in {record_measurement(args.record, 'ray_scaling', 'Ray scaling', command, lines)}")
 
 

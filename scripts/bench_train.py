@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import shlex
 import sys
 import tempfile
 import time
@@ -86,7 +87,7 @@ def main() -> None:
                  f"{os.getloadavg()[0]:.1f} on {os.cpu_count()} cores.")
     print("\n".join(lines))
     if args.record:
-        command = "python scripts/bench_train.py " + " ".join(sys.argv[1:])
+        command = "python scripts/bench_train.py " + shlex.join(sys.argv[1:])
         path = record_measurement(args.record, "train_throughput", "Training throughput", command, lines)
         print(f"recorded in {path}")
 
