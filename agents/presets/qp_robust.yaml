@@ -11,3 +11,6 @@ controller:
   threshold_relaxation: [0.5]   # infeasible: retry with eq. 10's threshold halved (not below min_normal_force)
   step_fractions: [0.5, 0.0] # still infeasible: half the tilt step, then hold the tilt
   preload_weight: 1.0        # still infeasible on the flat block: its QP unloads the far edge first (J per N)
+  displacement_step: [0.0003, 0.01]   # m, rad: the cup's displacement moves at most this per step (eq. 14's
+                             # local model holds near where it was taken: a foam pad, a softer or stiffer cup)
+  displacement_step_relaxation: [3.0, 10.0]  # all else infeasible: widen that bound, rather than hold for good

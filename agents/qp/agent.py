@@ -45,9 +45,10 @@ from suction_gym.tasks import Task, available_tasks
 
 Array = NDArray[np.float64]
 #: What the agent does when the tilt's control QP is infeasible, counted per episode in ``info["degradations"]``:
-#: the flat block's QP, a relaxed normal-force threshold, a shorter tilt step, softened edge cones, the hold
+#: the flat block's QP, a relaxed normal-force threshold, a shorter tilt step, a widened displacement bound,
+#: softened edge cones, the hold
 #: (see :meth:`agents.qp.controller.TiltController.plan`).
-DEGRADATIONS = ("preload", "threshold", "step", "soft_cone", "hold")
+DEGRADATIONS = ("preload", "threshold", "step", "trust", "soft_cone", "hold")
 #: What ``calibration=`` accepts: a data set, a data-set file (``.npz``, or the real rig's JSON layout), or
 #: overrides of the config's ``calibration``.
 CalibrationSource = CalibrationDataset | str | Path | Mapping[str, Any] | None

@@ -116,6 +116,17 @@ class ControlQPConfig:
             meanwhile). None: no slack in the QP, the paper's choice. Still infeasible:
             the agent holds.
         max_cone_slack: see ``cone_slack_weight``, N.
+        displacement_step: (m, rad) bounds on the planned change of the cup's displacement
+            per step, ``|J_X v| <= (d_t, d_t, d_t, d_r, d_r, d_r)``: eq. 14's local model
+            (its K) holds near the displacement it was taken at, and a plan that moves the
+            cup far from it realises other forces (a foam pad in series, a softer or
+            stiffer cup than calibrated). The flat block then builds its wrench over a few
+            steps (the preload QP) instead of in one. None: no bound, the paper's choice.
+        displacement_step_relaxation: when every retry above is still infeasible, the
+            bound is widened by each factor (> 1) in turn and the tilt goal, then its
+            ``step_fractions``, tried again (counted as ``trust``): a bound that only
+            forbids the move back within the forces' limits must not hold the agent in
+            place for good.
         normal_force / late_normal_force: the pivot-edge normal-force threshold per
             end (eq. 10), N, before and after ``late_angle_deg`` of tilt.
         seal_margin: share of the seal's limits kept in reserve (eq. 8: A W <= (1 - m) b).
@@ -151,6 +162,8 @@ class ControlQPConfig:
     step_fractions: tuple[float, ...] = ()
     cone_slack_weight: float | None = None
     max_cone_slack: float = 5.0
+    displacement_step: tuple[float, float] | None = None
+    displacement_step_relaxation: tuple[float, ...] = ()
     normal_force: float = 4.0
     late_normal_force: float = 1.5
     late_angle_deg: float = 40.0
@@ -269,6 +282,13 @@ class QPAgentConfig:
             raise ConfigError(f"controller.step_fractions must lie in [0, 1), got {c.step_fractions}")
         if c.cone_slack_weight is not None and c.cone_slack_weight <= 0.0:
             raise ConfigError(f"controller.cone_slack_weight must be positive or null, got {c.cone_slack_weight}")
+        if c.displacement_step is not None and (len(c.displacement_step) != 2
+                                                or not all(v > 0.0 for v in c.displacement_step)):
+            raise ConfigError(f"controller.displacement_step must be two positive values (m, rad) or null, "
+                              f"got {c.displacement_step}")
+        if any(not f > 1.0 for f in c.displacement_step_relaxation):
+            raise ConfigError(f"controller.displacement_step_relaxation factors must exceed 1, "
+                              f"got {c.displacement_step_relaxation}")
         if c.max_cone_slack <= 0.0:
             raise ConfigError(f"controller.max_cone_slack must be positive, got {c.max_cone_slack}")
         if c.min_normal_force < 0.0:

@@ -49,7 +49,7 @@ class ControlPlan:
     normal_force: float  # threshold of the problem solved (eq. 10), N
     result: QPResult
     friction: float = 1.0  # the cones' coefficient of the problem solved (eq. 9)
-    degradation: str = "none"  # "none", "preload", "threshold", "step", "soft_cone" or "hold": which problem gave it
+    degradation: str = "none"  # "none", "preload", "threshold", "step", "trust", "soft_cone" or "hold": which problem gave it
     cone_violation: float = 0.0  # N: the soft cones' largest slack (eq. 9 violated by it); 0 for the hard cones
 
 
@@ -156,13 +156,23 @@ class TiltController(ContactSchedule):
             constraints.append(self.p_torsion @ v == 0)
         if self.p_slack_max is not None:
             constraints += [slack >= 0, slack <= self.p_slack_max]
+        self.p_JX: cp.Parameter | None = None
+        trust: list[cp.Constraint] = []
+        if config.displacement_step is not None:
+            # the local cup model's neighbourhood: the cup's displacement changes by at most this per step
+            d_t, d_r = config.displacement_step
+            self._trust = np.array([d_t] * 3 + [d_r] * 3)
+            self.p_JX = cp.Parameter((6, 12), name="J_X")
+            self.p_trust = cp.Parameter(6, nonneg=True, name="displacement_step")
+            trust = [self.p_JX @ v <= self.p_trust, self.p_JX @ v >= -self.p_trust]
+            constraints += trust
         self.constraints = constraints
         self.problem = cp.Problem(cp.Minimize(cost), constraints)
         self.qp = CompiledQP(self.problem, variables)
         self.preload_qp: CompiledQP | None = None
         #: whether an infeasible QP is retried (then a certified infeasibility skips the fallback backend)
         self.retries = bool(config.threshold_relaxation or config.step_fractions or config.preload_weight is not None
-                            or config.cone_slack_weight is not None)
+                            or config.cone_slack_weight is not None or config.displacement_step_relaxation)
         if config.preload_weight is not None:
             # the flat block on its face (a second contact mode): the far bottom edge's ends carry
             # forces too, the block does not move, and the plan unloads the far edge (see plan())
@@ -189,6 +199,7 @@ class TiltController(ContactSchedule):
                 preload_constraints.append(v[[7, 9, 11]] == 0)
             if config.fixed_torsion:
                 preload_constraints.append(self.p_torsion @ v == 0)
+            preload_constraints += trust
             self.preload_problem = cp.Problem(cp.Minimize(preload_cost), preload_constraints)
             self.preload_qp = CompiledQP(self.preload_problem, {"v": v, "lambda": lam, "far": far})
             far_object = np.asarray(kinematics.edge_points_object, dtype=np.float64) * np.array([-1.0, 1.0, 1.0])
@@ -208,6 +219,9 @@ class TiltController(ContactSchedule):
         self.qp.set(self.p_edge, kin.edge_velocity_rows(s))
         self.qp.set(self.p_To, kin.object_wrench_map(s))
         self.qp.set(self.p_KJ, local.slope @ J_X)
+        if self.p_JX is not None:
+            self.qp.set(self.p_JX, J_X)
+            self.qp.set(self.p_trust, self._trust)
         self.qp.set(self.p_torsion, J_xi[5])
         self.qp.set(self.p_W, W)
         self.qp.set(self.p_linear, self._energy_row + J_xi.T @ W)
@@ -275,6 +289,18 @@ class TiltController(ContactSchedule):
             plan = self._preload(s, threshold, backend, fallback)
             if plan is not None:
                 return plan
+        if not result.ok and self.p_JX is not None:
+            for factor in c.displacement_step_relaxation:
+                self.qp.set(self.p_trust, factor * self._trust)
+                for fraction in (1.0, *c.step_fractions):
+                    goal = fraction * full_goal
+                    self.qp.set(self.p_goal, goal)
+                    result = self._solve(backend, fallback, retry=True)
+                    if result.ok:
+                        break
+                if result.ok:
+                    degradation = "trust"
+                    break
         if not result.ok and self.p_slack_max is not None:
             self.qp.set(self.p_slack_max, c.max_cone_slack)
             result = self._solve(backend, fallback, retry=True)

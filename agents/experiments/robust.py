@@ -1,0 +1,226 @@
+"""Issue 12's evaluation: the QP agent under everything a real rig varies at once (``evaluate --suite robust``).
+
+``ROBUST_DISTRIBUTION`` is the published distribution (``docs/robust_qp.md``): table
++-3 mm, a foam pad of 0-8 mm, block mass 0.7-1.5x, block-table friction 0.4-1.0, cup
+stiffness 0.6-1.5x, a constant F/T bias within the real rig's (0.3 N per force axis,
+15 N mm per torque axis) and the preset's sensor noise, drawn per episode from the
+episode's seed by the environment (``randomize=``). :func:`run_robust_suite` runs the
+given agents on the same episodes (the same seeds draw the same perturbations), sorts
+each episode's outcome into a failure kind (:func:`failure_kind`) and writes
+``results.json`` and ``results.md``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections import Counter
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+import suction_gym  # noqa: F401  (registers the environments)
+from agents.registry import make_agent
+from suction_gym.cli import progress_bar
+from suction_gym.evaluation import markdown_table, run_episodes, strip_traces, summarise_episodes
+
+ENV_ID = "suction_gym/BlockTilt-v0"
+#: The real rig's F/T bias level (docs/cup_law.md, the rig's share): per force axis (N), per torque axis (N m).
+RIG_FORCE_BIAS = 0.3
+RIG_TORQUE_BIAS = 0.015
+#: Issue 12 item 4: every key drawn uniformly per episode (``randomize=``); the preset's noise stays on.
+ROBUST_DISTRIBUTION: dict[str, list[Any]] = {
+    "table_z_offset": [-0.003, 0.003],
+    "pad_thickness": [0.0, 0.008],
+    "mass_scale": [0.7, 1.5],
+    "friction": [0.4, 1.0],
+    "cup_stiffness_scale": [0.6, 1.5],
+    "ft_bias": [[-RIG_FORCE_BIAS] * 3 + [-RIG_TORQUE_BIAS] * 3, [RIG_FORCE_BIAS] * 3 + [RIG_TORQUE_BIAS] * 3],
+}
+#: The agents the suite compares by default: the paper's (every switch at the paper's choice) and the robust one.
+DEFAULT_AGENTS = ("qp", "qp_robust")
+
+
+@dataclass(frozen=True)
+class RobustScenario:
+    """One row of the suite: a task set-up on which every agent runs the distribution's episodes."""
+
+    name: str
+    env_kwargs: dict[str, Any]
+
+
+def robust_suite() -> list[RobustScenario]:
+    """The suite's rows: the light block at the paper's finger position, tilted to 60 deg, both directions."""
+    return [RobustScenario(f"light, {direction}", {"task": "light", "tilt_direction": direction})
+            for direction in ("cw", "ccw")]
+
+
+def make_env(scenario: RobustScenario, target_angle_deg: float = 60.0) -> gym.Env:
+    """The scenario's environment with the distribution randomised per episode."""
+    return gym.make(ENV_ID, target_angle_deg=target_angle_deg, randomize=ROBUST_DISTRIBUTION,
+                    **scenario.env_kwargs)
+
+
+def failure_kind(episode: dict[str, Any]) -> str:
+    """What went wrong in an episode: ``"success"``, the env's failure, or why a finished one is no success.
+
+    A finished episode that is no success is ``"off_target"`` (the reference ended with the
+    angle outside the tolerance), ``"slip"`` (the edge slid beyond the success limit, less
+    than the failure's) or ``"lift"``; the env's failures keep their names
+    (``edge_slipped``, ``seal_broken``, ``block_lifted``, ``block_fell``).
+    """
+    if episode["success"]:
+        return "success"
+    if episode["failure"] is not None:
+        return str(episode["failure"])
+    reasons = episode.get("failure_reasons") or []
+    if "edge_slipped" in reasons:
+        return "slip"
+    if "block_lifted" in reasons:
+        return "lift"
+    if "seal_broken" in reasons:
+        return "seal_broken"
+    return "off_target"
+
+
+class EpisodeDiagnostics:
+    """A :func:`~suction_gym.evaluation.run_episode` callback: what a failure looks like from the episode's info.
+
+    Keeps the episode's perturbation, the last ``failure_reasons``, the agent's degradation
+    counts and the smallest told-friction margin the plan left at the edge.
+    """
+
+    def __call__(self, step: dict[str, Any]) -> None:
+        trace, info = step["trace"], step["info"]
+        trace["failure_reasons"] = list(info.get("failure_reasons", []))
+        trace["max_edge_lift"] = [float(info.get("max_edge_lift", 0.0))]
+        agent_info = getattr(step["agent"], "info", {})
+        if "degradations" in agent_info:
+            trace["degradations"] = dict(agent_info["degradations"])
+        if step["step"] == 0:
+            p = step["env"].unwrapped.perturbation
+            trace["perturbation"] = {k: (list(v) if isinstance(v, tuple) else v) for k, v in vars(p).items()}
+
+    def episode_summary(self, trace: dict[str, Any]) -> dict[str, Any]:
+        """The episode's perturbation, failure reasons and degradations."""
+        return {"perturbation": trace.get("perturbation"), "failure_reasons": trace.get("failure_reasons", []),
+                "degradations": trace.get("degradations", {}), "max_edge_lift_mm": 1e3 * trace["max_edge_lift"][0]}
+
+
+def kinds_of(runs: Sequence[dict[str, Any]]) -> dict[str, int]:
+    """How many episodes ended in each kind (:func:`failure_kind`)."""
+    return dict(Counter(failure_kind(e) for e in runs))
+
+
+@dataclass
+class RobustReport:
+    """What :func:`run_robust_suite` wrote."""
+
+    results: dict[str, Any]
+    table: str
+    files: list[Path] = field(default_factory=list)
+
+
+def side_by_side(rows: list[dict[str, Any]]) -> str:
+    """One line per agent and scenario: success, final error, kinds of failure, degradations, act() time."""
+    lines = ["| agent | scenario | episodes | success | final error (°), median / max of successes | kinds | "
+             "degradations (episodes using each) | act() median (ms) |", "|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        kinds = ", ".join(f"{k} {n}" for k, n in sorted(r["kinds"].items(), key=lambda kv: -kv[1]))
+        used = ", ".join(f"{k} {n}" for k, n in r["degradation_episodes"].items() if n) or "–"
+        err = r["success_error_deg"]
+        error = "–" if err is None else f"{err[0]:.2f} / {err[1]:.2f}"
+        lines.append(f"| {r['agent']} | {r['scenario']} | {r['episodes']} | {r['success_rate']:.0%} | {error} | "
+                     f"{kinds} | {used} | {r['act_time_median_ms']:.2f} |")
+    return "\n".join(lines) + "\n"
+
+
+def _row(agent: str, scenario: str, runs: list[dict[str, Any]]) -> dict[str, Any]:
+    row = summarise_episodes(runs, f"{agent}: {scenario}")
+    errors = [e["final_error_deg"] for e in runs if e["success"]]
+    degradations: Counter[str] = Counter()
+    for e in runs:
+        degradations.update({k: 1 for k, n in e.get("degradations", {}).items() if n})
+    row.update({"agent": agent, "scenario": scenario, "kinds": kinds_of(runs),
+                "success_error_deg": [float(np.median(errors)), float(np.max(errors))] if errors else None,
+                "degradation_episodes": dict(degradations),
+                "act_time_median_ms": float(np.median([e["act_time_median_ms"] for e in runs]))})
+    return row
+
+
+def run_robust_suite(out: Path, episodes: int = 50, seed: int = 0, agents: Sequence[str] = DEFAULT_AGENTS,
+                     target_angle_deg: float = 60.0, only: Any | None = None,
+                     json_path: Path | None = None) -> RobustReport:
+    """Every agent on every scenario's episodes (seeds ``seed...``): ``results.json`` and ``results.md`` in ``out``.
+
+    ``only`` (a compiled pattern) keeps the scenarios whose name it matches.
+    """
+    scenarios = [s for s in robust_suite() if only is None or only.search(s.name)]
+    if not scenarios:
+        raise ValueError(f"no scenario of the robust suite matches {only.pattern if only else None!r}")
+    out.mkdir(parents=True, exist_ok=True)
+    rows, all_runs = [], {}
+    seeds = range(seed, seed + episodes)
+    diagnostics = EpisodeDiagnostics()
+    with progress_bar(len(agents) * len(scenarios) * episodes, "suite robust", "episode") as bar:
+        for agent_name in agents:
+            agent = make_agent(agent_name)
+            for scenario in scenarios:
+                env = make_env(scenario, target_angle_deg)
+                try:
+                    runs = run_episodes(env, agent, seeds, diagnostics, bar)
+                finally:
+                    env.close()
+                all_runs[f"{agent_name}: {scenario.name}"] = runs
+                rows.append(_row(agent_name, scenario.name, runs))
+    totals = []
+    for agent_name in agents:
+        runs = [e for name, r in all_runs.items() if name.startswith(f"{agent_name}: ") for e in r]
+        totals.append(_row(agent_name, "all", runs))
+    results = {"suite": "robust", "distribution": ROBUST_DISTRIBUTION, "target_angle_deg": target_angle_deg,
+               "seeds": [seed, seed + episodes - 1], "rows": rows, "totals": totals,
+               "episodes": {name: strip_traces(runs) for name, runs in all_runs.items()}}
+    table = side_by_side(totals + rows)
+    text = ("# Suite robust (issue 12, item 4)\n\nDistribution, drawn per episode: "
+            + ", ".join(f"`{k}` {v}" for k, v in ROBUST_DISTRIBUTION.items())
+            + "; the preset's F/T noise on. The same seeds (so the same draws) for every agent.\n\n" + table
+            + "\nPer scenario, the env's summary:\n\n" + markdown_table(rows) + _failures(all_runs))
+    (out / "results.json").write_text(json.dumps(results, indent=2, default=_json_default))
+    (out / "results.md").write_text(text)
+    files = [out / "results.json", out / "results.md"]
+    if json_path is not None:
+        json_path.write_text(json.dumps(results, indent=2, default=_json_default))
+        files.append(json_path)
+    return RobustReport(results, table, files)
+
+
+def _failures(all_runs: dict[str, list[dict[str, Any]]]) -> str:
+    """Every failed episode: its seed, kind and the perturbation it drew."""
+    lines = ["\nFailed episodes (seed: kind; table mm, pad mm, mass x, friction, stiffness x, bias Fz N, Ty N mm):\n"]
+    for name, runs in all_runs.items():
+        failed = [e for e in runs if not e["success"]]
+        if not failed:
+            continue
+        lines.append(f"- {name}: " + "; ".join(_describe(e) for e in failed))
+    return "\n".join(lines) + "\n"
+
+
+def _describe(e: dict[str, Any]) -> str:
+    p = e.get("perturbation") or {}
+    bias = p.get("ft_bias") or [math.nan] * 6
+    return (f"{e['seed']}: {failure_kind(e)} ({1e3 * p.get('table_z_offset', math.nan):+.1f}, "
+            f"{1e3 * p.get('pad_thickness', math.nan):.1f}, {p.get('mass_scale', math.nan):.2f}, "
+            f"{p.get('friction') or math.nan:.2f}, {p.get('cup_stiffness_scale', math.nan):.2f}, "
+            f"{bias[2]:+.2f}, {1e3 * bias[4]:+.1f})")
+
+
+def _json_default(value: Any) -> Any:
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    raise TypeError(f"not JSON serialisable: {type(value).__name__}")
