@@ -152,6 +152,11 @@ class StartConfig:
     ``preload`` default is the push of the real rig's start (its closed-loop runs
     began 1 mm below the believed contact: about 5 N on the real cup's data).
 
+    At the tare the rig records the free-space reading, the mean of ``tare_samples``
+    readings with the wrist still (the bias a rig operator would subtract); the
+    environment exposes it as ``free_space_reading`` and, unlike a rig biased in its
+    driver, does not subtract it: the observation keeps the sensor's bias.
+
     ``"instant"`` is the former, non-physical start: the cup placed sealed on the block
     with its compression written from the table error, the wrist at the believed start.
     """
@@ -161,10 +166,13 @@ class StartConfig:
     approach_speed: float = 0.01  # m/s, the rig's slow approach (RAPID speed 10 mm/s)
     clearance: float = 0.005  # m: the slow approach starts this far above the believed surface
     max_travel: float = 0.02  # m beyond the touch: the approach gives up (an error) past this
+    tare_samples: int = 50  # readings averaged into the free-space reading at the tare (the rig's host bias)
 
     def __post_init__(self) -> None:
         if self.procedure not in ("approach", "instant"):
             raise ConfigError(f"start.procedure must be 'approach' or 'instant', got {self.procedure!r}")
+        if isinstance(self.tare_samples, bool) or not isinstance(self.tare_samples, int) or self.tare_samples < 1:
+            raise ConfigError(f"start.tare_samples must be a positive integer, got {self.tare_samples!r}")
         for name in ("preload", "approach_speed", "clearance", "max_travel"):
             value = getattr(self, name)
             if not (np.isfinite(value) and value > 0.0):

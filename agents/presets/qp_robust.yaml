@@ -2,6 +2,7 @@
 # docs/robust_qp.md): the paper's agent (the qp preset) with the named switches below moved off
 # the paper's choice. Loaded into agents.qp.config.QPAgentConfig, whose defaults are the paper's
 # agent: keys not given keep the paper's choice.
+tare: free_space             # the F/T less its free-space reading at the start's tare (a rig operator's bias)
 controller:
   friction: 0.4              # the friction the agent is told (eq. 9): the low end of wood, plastic or
                              # metal on a table

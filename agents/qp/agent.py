@@ -155,7 +155,7 @@ class QPAgent:
     After each :meth:`act`, ``info`` holds the estimated angle and pose, the estimated
     cup displacement, the planned contact forces, both QPs' status and solve times, and
     the problem the plan solved: ``goal`` (eq. 1), ``normal_threshold`` (eq. 10),
-    ``friction`` (eq. 9), ``cone_violation`` (N), ``degradation`` (``"none"`` or one
+    ``friction`` (eq. 9), ``cone_violation`` (N), whether the reading was ``tared``, ``degradation`` (``"none"`` or one
     of :data:`DEGRADATIONS`) with the episode's counts in ``degradations``.
     """
 
@@ -176,6 +176,8 @@ class QPAgent:
         self.failures = 0
         self.steps = 0
         self.degradations = dict.fromkeys(DEGRADATIONS, 0)
+        self._tare = np.zeros(6)
+        self.tared = False
         self._model_key: tuple[Any, ...] | None = None
         self._compiled_key: tuple[Any, ...] | None = None
 
@@ -203,6 +205,14 @@ class QPAgent:
         self.steps = 0
         self.degradations = dict.fromkeys(DEGRADATIONS, 0)
         self.info = {}
+        self._tare = np.zeros(6)
+        self.tared = False
+        if self.config.tare == "free_space":
+            # the rig operator's bias: the sensor's free-space reading before contact (a measurement, not the truth)
+            reading = getattr(env.unwrapped, "free_space_reading", None)
+            if reading is not None:
+                self._tare = np.asarray(reading, dtype=np.float64).copy()
+                self.tared = True
         compiled_key = (effector, id(task), task.name, task.finger_offset, task.tilt_direction, task.target_angle)
         if effector == "suction_cup":
             self._load_model(task)
@@ -242,7 +252,7 @@ class QPAgent:
         obs = np.asarray(obs, dtype=np.float64)
         wrist_position = obs[OBS_SLICES["wrist_pos"]]
         wrist_rotation = quat_to_matrix(obs[OBS_SLICES["wrist_quat"]])
-        reading = obs[OBS_SLICES["wrench"]]
+        reading = obs[OBS_SLICES["wrench"]] - self._tare
         reference = float(obs[OBS_SLICES["reference"]][0])
         estimate = effector_qp.estimate(wrist_position, wrist_rotation, reading)
         t_estimate = time.perf_counter()
@@ -268,6 +278,7 @@ class QPAgent:
             "controller_status": plan.result.status,
             "controller_backend": plan.result.backend,
             "hold": plan.velocity is None,
+            "tared": self.tared,
             "failures": self.failures,
             "degradation": degradation,
             "degradations": dict(self.degradations),

@@ -229,6 +229,11 @@ class QPAgentConfig:
             ``"point_finger"``; None: whatever the task says. A task with another
             effector is refused at ``reset``.
         point_finger: the point-finger contact's settings.
+        tare: how the F/T reading is biased before use: ``"none"`` (as read, the paper's
+            choice) or ``"free_space"`` (less the rig's free-space reading at the start's
+            tare, ``env.unwrapped.free_space_reading``, as a rig operator biases the
+            sensor before contact; an env without one leaves the reading as read and
+            ``info["tared"]`` says so).
     """
 
     backend: str = "daqp"
@@ -240,8 +245,11 @@ class QPAgentConfig:
     controller: ControlQPConfig = field(default_factory=ControlQPConfig)
     effector: str | None = None
     point_finger: PointFingerConfig = field(default_factory=PointFingerConfig)
+    tare: str = "none"
 
     def __post_init__(self) -> None:
+        if self.tare not in ("none", "free_space"):
+            raise ConfigError(f"qp agent tare must be 'none' or 'free_space', got {self.tare!r}")
         if self.effector is not None and self.effector not in ("suction_cup", "point_finger"):
             raise ConfigError(f"qp agent effector must be 'suction_cup', 'point_finger' or null, got {self.effector!r}")
         f = self.point_finger

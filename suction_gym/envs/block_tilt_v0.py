@@ -106,6 +106,10 @@ class BlockTiltEnv(MujocoEnv):
     higher than believed, with the preload. ``start={"procedure": "instant"}`` restores
     the former, non-physical start (the cup placed sealed, its compression written from
     the table error, the wrist at the believed start raised by the pad).
+    What the sensor read in free space at the tare (the mean of ``start.tare_samples``
+    readings: the bias plus averaged noise) is ``env.unwrapped.free_space_reading``, the
+    value a rig operator biases the sensor with; the observations are not biased with it
+    (None for the instant start).
 
     ## Episode End
     Termination on a failure, ``info["failure"]`` one of ``"seal_broken"``,
@@ -264,6 +268,8 @@ class BlockTiltEnv(MujocoEnv):
         self._off_axis_limit = np.deg2rad(failure.off_axis_deg)
         self._success_tolerance = np.deg2rad(failure.success_tolerance_deg)
         self._last_obs = np.zeros(OBSERVATION_SIZE)
+        #: the F/T's free-space reading at the approach's tare (N, N m; None for the instant start)
+        self.free_space_reading: NDArray[np.float64] | None = None
         self._reset_extremes()
 
     # ------------------------------------------------------------------ model set-up
@@ -283,8 +289,12 @@ class BlockTiltEnv(MujocoEnv):
         scene.apply(p)
         if self.config.start.procedure == "approach":
             scene.approach(self.config.start)
+            # the free-space reading at the tare, from its own generator: the episode's other draws stay as they were
+            self.free_space_reading = scene.sensor.mean_reading(scene.free_space_wrench,
+                                                                self.config.start.tare_samples, self._tare_rng)
         else:  # the non-physical instant start
             scene.place()
+            self.free_space_reading = None
         self._step_count = 0
         self._failure = None
         self._reset_extremes()
@@ -300,6 +310,8 @@ class BlockTiltEnv(MujocoEnv):
                 raise ConfigError(f"reset options: unknown key(s) {unknown}; known: ['perturbation']")
             make_perturbation(options.get("perturbation"), self._base_perturbation)  # validate first
         self._reset_options = options
+        if seed is not None or not hasattr(self, "_tare_rng"):
+            self._tare_rng = np.random.default_rng(None if seed is None else [seed, 0x7A2E])
         try:
             return super().reset(seed=seed, options=options)
         finally:

@@ -354,6 +354,7 @@ class Scene:
             mocap_pos[2] += 0.0005 - gap
         mujoco.mj_forward(self.model, d)
         tare = self.ft_wrench()
+        self.free_space_wrench = tare.copy()  # what the sensor reads (before bias and noise) where it is tared
         step = start.approach_speed * self.model.opt.timestep
         effector, model = self.effector, self.model
         limit = 0.0005 + start.max_travel

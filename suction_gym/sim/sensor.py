@@ -72,6 +72,11 @@ class ForceTorqueSensor:
         compensated[4] -= z * wx
         return compensated
 
+    def mean_reading(self, wrench: NDArray[np.float64], n_samples: int, rng: np.random.Generator
+                     ) -> NDArray[np.float64]:
+        """The mean of ``n_samples`` readings of a still ``wrench``: bias plus noise shrunk by the averaging."""
+        return wrench + self._bias + rng.normal(0.0, 1.0, 6) * self._std / np.sqrt(n_samples)
+
     def read(self, data: mujoco.MjData, ids: SceneIds, rng: np.random.Generator) -> NDArray[np.float64]:
         """One reading: compensated wrench plus bias plus noise."""
         reading = self.true_wrench(data, ids)
