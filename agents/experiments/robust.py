@@ -54,9 +54,12 @@ class RobustScenario:
 
 
 def robust_suite() -> list[RobustScenario]:
-    """The suite's rows: the light block at the paper's finger position, tilted to 60 deg, both directions."""
-    return [RobustScenario(f"light, {direction}", {"task": "light", "tilt_direction": direction})
-            for direction in ("cw", "ccw")]
+    """The suite's rows: each block at its preset's finger position, tilted to 60 deg.
+
+    One tilt direction: the task frame makes ``"ccw"`` the same episode turned about the
+    vertical (the paper suite's cw and ccw rows agree to the digit).
+    """
+    return [RobustScenario(task, {"task": task}) for task in ("light", "heavy")]
 
 
 def make_env(scenario: RobustScenario, target_angle_deg: float = 60.0) -> gym.Env:

@@ -14,4 +14,6 @@ controller:
   preload_weight: 1.0        # still infeasible on the flat block: its QP unloads the far edge first (J per N)
   displacement_step: [0.0003, 0.01]   # m, rad: the cup's displacement moves at most this per step (eq. 14's
                              # local model holds near where it was taken: a foam pad, a softer or stiffer cup)
+  preload_displacement_step: [0.001, 0.03]  # m, rad: looser on the flat block, which both bottom edges hold
+  max_goal_step_deg: 2.0     # eq. 1's goal clipped at 2 deg per step (the paper's 1): catch up after the preload
   displacement_step_relaxation: [3.0, 10.0]  # all else infeasible: widen that bound, rather than hold for good

@@ -122,6 +122,14 @@ class ControlQPConfig:
             cup far from it realises other forces (a foam pad in series, a softer or
             stiffer cup than calibrated). The flat block then builds its wrench over a few
             steps (the preload QP) instead of in one. None: no bound, the paper's choice.
+        preload_displacement_step: the largest bound in the flat block's QP
+            (``preload_weight``), where both bottom edges hold the block while its wrench
+            is shaped: its first step uses ``displacement_step``, each further one in a row
+            ``preload_step_growth`` times the last, up to this. A block that needs a large
+            wrench change before it tilts (the cup behind its centre) gets there in a few
+            steps; one that needs a small change makes it with the tight bound. None: the
+            same as ``displacement_step``.
+        preload_step_growth: see ``preload_displacement_step`` (> 1).
         displacement_step_relaxation: when every retry above is still infeasible, the
             bound is widened by each factor (> 1) in turn and the tilt goal, then its
             ``step_fractions``, tried again (counted as ``trust``): a bound that only
@@ -163,6 +171,8 @@ class ControlQPConfig:
     cone_slack_weight: float | None = None
     max_cone_slack: float = 5.0
     displacement_step: tuple[float, float] | None = None
+    preload_displacement_step: tuple[float, float] | None = None
+    preload_step_growth: float = 1.5
     displacement_step_relaxation: tuple[float, ...] = ()
     normal_force: float = 4.0
     late_normal_force: float = 1.5
@@ -294,6 +304,13 @@ class QPAgentConfig:
                                                 or not all(v > 0.0 for v in c.displacement_step)):
             raise ConfigError(f"controller.displacement_step must be two positive values (m, rad) or null, "
                               f"got {c.displacement_step}")
+        if c.preload_displacement_step is not None and (
+                c.displacement_step is None or len(c.preload_displacement_step) != 2
+                or not all(v > 0.0 for v in c.preload_displacement_step)):
+            raise ConfigError(f"controller.preload_displacement_step must be two positive values (m, rad) with "
+                              f"displacement_step set, or null, got {c.preload_displacement_step}")
+        if not c.preload_step_growth > 1.0:
+            raise ConfigError(f"controller.preload_step_growth must exceed 1, got {c.preload_step_growth}")
         if any(not f > 1.0 for f in c.displacement_step_relaxation):
             raise ConfigError(f"controller.displacement_step_relaxation factors must exceed 1, "
                               f"got {c.displacement_step_relaxation}")

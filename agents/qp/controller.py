@@ -68,6 +68,7 @@ class ContactSchedule:
         """New episode: forget the previous forces, remember the wrist's start orientation."""
         self.previous_forces = None
         self.initial_wrist_rotation = np.asarray(wrist_rotation, dtype=np.float64).copy()
+        self._preload_run = 0  # the flat block's QP's steps in a row
 
     def threshold(self, angle: float) -> float:
         """Eq. 10's normal-force threshold at a tilt angle."""
@@ -206,6 +207,7 @@ class TiltController(ContactSchedule):
             self._far_edge_object = far_object
         self.previous_forces: Array | None = None
         self.initial_wrist_rotation: Array | None = None
+        self._preload_run = 0
         self._threshold = float(config.normal_force)
         self._energy_row = kinematics.potential_energy_row()
 
@@ -263,6 +265,7 @@ class TiltController(ContactSchedule):
         c = self.config
         goal = self.set_parameters(s, W, local, reference)
         threshold = self._threshold
+        preload_run, self._preload_run = self._preload_run, 0  # preload steps in a row (see _preload)
         result = self._solve(backend, fallback, retry=self.retries)
         degradation = "none"
         if not result.ok:
@@ -286,9 +289,11 @@ class TiltController(ContactSchedule):
                     degradation = "step"
                     break
         if not result.ok and self.preload_qp is not None and s.angle < np.deg2rad(c.preload_angle_deg):
+            self._preload_run = preload_run
             plan = self._preload(s, threshold, backend, fallback)
             if plan is not None:
                 return plan
+            self._preload_run = 0
         if not result.ok and self.p_JX is not None:
             for factor in c.displacement_step_relaxation:
                 self.qp.set(self.p_trust, factor * self._trust)
@@ -324,6 +329,12 @@ class TiltController(ContactSchedule):
             T[0:3, 3 * end:3 * end + 3] = np.eye(3)
             T[3:6, 3 * end:3 * end + 3] = skew(far[end] - s.object_position)
         qp.set(self.p_Tfar, T)
+        c = self.config
+        if self.p_JX is not None and c.preload_displacement_step is not None:
+            # the first preload step in a row at the tight bound, each next one wider, up to the preload's bound
+            d_t, d_r = c.preload_displacement_step
+            widest = np.array([d_t] * 3 + [d_r] * 3)
+            qp.set(self.p_trust, np.minimum(self._trust * c.preload_step_growth ** self._preload_run, widest))
         result = qp.solve(backend)
         if not result.ok and result.status != DAQP_INFEASIBLE and fallback is not None and fallback != backend:
             result = qp.solve(fallback)
@@ -331,6 +342,7 @@ class TiltController(ContactSchedule):
             return None
         forces = result.values["lambda"]
         self.previous_forces = forces
+        self._preload_run += 1
         return ControlPlan(result.values["v"], forces, 0.0, threshold, result, self.friction, "preload")
 
     def _solve(self, backend: str, fallback: str | None, retry: bool = False) -> QPResult:

@@ -10,6 +10,7 @@ The README's main job. Examples::
     python scripts/evaluate.py --agent qp --calibration real_cup_calibration.json  # the agent's cup model from a file
     python scripts/evaluate.py --suite paper --ray --workers 2     # on a Ray started here, 2 CPUs
     python scripts/evaluate.py --suite paper --ray HEAD:6379       # on a running Ray cluster
+    python scripts/evaluate.py --suite robust --episodes 100 --only light   # issue 12's distribution
 
 Writes ``results.json`` and ``results.md`` into ``--out`` (default ``outputs/evaluate``).
 ``--suite paper`` also runs the paper's comparisons (Sec. 7.4) with their own agents:
@@ -23,6 +24,8 @@ offsets the mechanics pick (``docs/point_finger.md``) and the large-deformation 
 (``real_cup_calibration.json``), in simulation or with ``--env real``. With
 ``--suite paper`` the suite's main rows keep the simulated rig's model and the
 scenarios are run a second time on the given data, with a table of the two side by side.
+``--suite robust`` runs ``--agents`` (default the paper's agent and ``qp_robust``) side by
+side on the same draws of issue 12's distribution (:mod:`agents.experiments.robust`).
 """
 
 from __future__ import annotations
@@ -129,8 +132,11 @@ def parser() -> argparse.ArgumentParser:
                    help="with --env real: connect and observe, never move or switch anything (whatever the config)")
     p.add_argument("--cup-law", type=Path, default=None, metavar="PATH",
                    help="with --env sim: the simulated cup's law file (scripts/fit_cup_law.py --out)")
-    p.add_argument("--suite", default=None, choices=["paper"],
-                   help="run a scenario suite instead of one scenario (paper: Sec. 7.4's experiments)")
+    p.add_argument("--suite", default=None, choices=["paper", "robust"],
+                   help="run a scenario suite instead of one scenario (paper: Sec. 7.4's experiments; robust: "
+                        "everything a real rig varies at once, issue 12)")
+    p.add_argument("--agents", default=None, metavar="A,B",
+                   help="with --suite robust: the agents compared on the same episodes (default qp,qp_robust)")
     p.add_argument("--only", default=None, metavar="REGEX",
                    help="with --suite: run only the scenarios whose name matches")
     p.add_argument("--no-baselines", action="store_true",
@@ -173,6 +179,11 @@ def _check(args: argparse.Namespace) -> re.Pattern[str] | None:
     if args.calibration is not None and args.agent not in CALIBRATED_AGENTS:
         raise UsageError(f"--calibration applies to the agents with a cup model ({', '.join(CALIBRATED_AGENTS)}), "
                          f"not --agent {args.agent}")
+    if args.agents is not None and args.suite != "robust":
+        raise UsageError("--agents applies to --suite robust only")
+    if args.suite == "robust" and (args.calibration is not None or args.cup_law is not None):
+        raise UsageError("--suite robust runs each agent on its own calibration and the shipped cup law; "
+                         "leave out --calibration and --cup-law")
     if args.only is None:
         return None
     try:
@@ -187,6 +198,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     only = _check(args)
     if args.suite == "paper":
         return _suite(args, only)
+    if args.suite == "robust":
+        return _robust_suite(args, only)
 
     perturbation = parse_sets(args.set)
     calibration = None if args.calibration is None else load_calibration(args.calibration)
@@ -269,6 +282,24 @@ def _suite(args: argparse.Namespace, only: re.Pattern[str] | None) -> int:
     if report.baseline_table:
         print(report.baseline_table)
         print(report.baseline_comparison)
+    print(f"wrote {', '.join(str(f) for f in report.files)}")
+    return 0
+
+
+def _robust_suite(args: argparse.Namespace, only: re.Pattern[str] | None) -> int:
+    """``--suite robust``: the agents side by side on the distribution's episodes; results.json and results.md."""
+    from agents.experiments.robust import DEFAULT_AGENTS, robust_suite, run_robust_suite
+
+    agents = DEFAULT_AGENTS if args.agents is None else tuple(a.strip() for a in args.agents.split(",") if a.strip())
+    unknown = sorted(set(agents) - set(AGENTS))
+    if not agents or unknown:
+        raise UsageError(f"--agents {args.agents!r}: unknown agent(s) {unknown}; known: {sorted(AGENTS)}")
+    if only is not None and not any(only.search(s.name) for s in robust_suite()):
+        raise UsageError(f"--only {args.only!r} matches no scenario of the robust suite "
+                         f"({', '.join(s.name for s in robust_suite())})")
+    report = run_robust_suite(Path(args.out), args.episodes, args.seed, agents, args.target_angle, only,
+                              Path(args.json) if args.json else None)
+    print(report.table)
     print(f"wrote {', '.join(str(f) for f in report.files)}")
     return 0
 
