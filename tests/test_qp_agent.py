@@ -306,7 +306,7 @@ def test_shorter_steps_then_the_hold_are_counted(dataset) -> None:
                     **QUIET)
     infos = _steps(agent, env, 2)
     assert all(i["hold"] and i["degradation"] == "hold" for i in infos)
-    assert agent.degradations == {"preload": 0, "threshold": 0, "step": 0, "soft_cone": 0, "hold": 2}
+    assert agent.degradations == {"preload": 0, "threshold": 0, "step": 0, "trust": 0, "soft_cone": 0, "hold": 2}
     assert infos[-1]["goal"] == 0.0 and infos[-1]["normal_threshold"] == pytest.approx(100.0), \
         "the hold reports the last problem tried"
     env.close()
@@ -314,7 +314,10 @@ def test_shorter_steps_then_the_hold_are_counted(dataset) -> None:
 
 def test_degradation_settings_are_checked() -> None:
     for bad in ({"threshold_relaxation": [1.5]}, {"step_fractions": [1.0]}, {"friction": 0.0},
-                {"preload_weight": -1.0}, {"cone_slack_weight": 0.0}, {"min_normal_force": -1.0}):
+                {"preload_weight": -1.0}, {"cone_slack_weight": 0.0}, {"min_normal_force": -1.0},
+                {"displacement_step": [0.001]}, {"displacement_step": [0.0, 0.01]},
+                {"preload_displacement_step": [0.001, 0.03]}, {"displacement_step_relaxation": [0.5]},
+                {"preload_step_growth": 1.0}, {"preload_friction_margin": 1.0}):
         with pytest.raises(ConfigError, match=next(iter(bad))):
             load_agent_config(controller=bad)
     with pytest.raises(ConfigError, match="relaxed_friction"):

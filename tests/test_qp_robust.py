@@ -1,4 +1,9 @@
-"""The QP agent at low block-table friction (issue 12): the paper's agent slips, the robust preset tilts.
+"""The QP agent under a real rig's variations (issue 12): low friction, F/T bias, targets, table errors.
+
+Item 1: the paper's agent slips at low friction, the robust preset tilts at every finger
+offset. Item 2: a constant F/T bias at the rig's level, removed with the free-space
+reading the start's tare records (not the simulator's bias). Item 3: targets 20-80 deg
+and table errors of +-3 mm.
 
 The tests read the environment's truth to judge the agent; the agents get the nominal
 task, their calibration data and observations only (not the true friction).
@@ -34,9 +39,14 @@ def test_the_robust_preset_moves_only_named_switches_off_the_paper() -> None:
     robust, paper = load_agent_config("qp_robust").controller, QPAgentConfig().controller
     changed = {f for f in robust.__dataclass_fields__ if getattr(robust, f) != getattr(paper, f)}
     assert changed == {"friction", "friction_margin", "normal_force", "late_normal_force", "threshold_relaxation",
-                       "step_fractions", "preload_weight"}
+                       "step_fractions", "preload_weight", "displacement_step", "preload_displacement_step",
+                       "max_goal_step_deg", "displacement_step_relaxation"}
     assert paper.threshold_relaxation == () and paper.step_fractions == () and paper.preload_weight is None
     assert paper.cone_slack_weight is None and paper.friction_margin == 0.0, "the paper's choices are the defaults"
+    assert paper.displacement_step is None and paper.displacement_step_relaxation == ()
+    assert paper.max_goal_step_deg == 1.0, "the paper's reference: 1 deg per step"
+    assert QPAgentConfig().tare == "none" and load_agent_config("qp_robust").tare == "free_space"
+    assert load_agent_config("qp").controller == paper, "the qp preset is the paper's agent"
 
 
 @pytest.mark.slow
@@ -50,6 +60,10 @@ def test_the_paper_agent_slips_at_half_the_friction_it_is_told() -> None:
     {"task": "light", "perturbation": {"friction": 0.4}},
     {"task": "light", "finger_offset": 0.00768, "tilt_direction": "ccw", "perturbation": {"friction": 0.4}},
     {"task": "light", "finger_offset": 0.01536, "perturbation": {"friction": 1.0}},
+    {"task": "light", "finger_offset": 0.0, "perturbation": {"friction": 0.4}},
+    {"task": "light", "finger_offset": -0.01536, "tilt_direction": "ccw", "perturbation": {"friction": 0.4}},
+    {"task": "light", "finger_offset": -0.02304, "perturbation": {"friction": 0.4}},
+    {"task": "light", "finger_offset": -0.02304, "perturbation": {"friction": 1.0}},
     {"task": "heavy", "perturbation": {"friction": 0.4}},
 ])
 def test_the_robust_agent_tilts_at_low_friction(env_kwargs: dict) -> None:
@@ -58,3 +72,69 @@ def test_the_robust_agent_tilts_at_low_friction(env_kwargs: dict) -> None:
     assert np.rad2deg(info["object_angle"]) == pytest.approx(60.0, abs=1.5)
     assert agent.degradations["hold"] == 0
     assert agent.info["friction"] == pytest.approx(0.4 * 0.85), "it solved with the told friction less its margin"
+
+
+#: A constant bias at the real rig's level (0.3 N per force axis, 15 N mm per torque axis).
+RIG_BIAS = (0.3, -0.3, 0.3, 0.015, -0.015, 0.015)
+
+
+def test_the_free_space_reading_is_the_bias_the_start_tares() -> None:
+    """The approach records what the sensor reads in free space; the observations keep the bias."""
+    env = gym.make(ENV_ID, task="light", perturbation={"ft_bias": RIG_BIAS})
+    plain = gym.make(ENV_ID, task="light")
+    obs, _ = env.reset(seed=3)
+    obs_plain, _ = plain.reset(seed=3)
+    reading = env.unwrapped.free_space_reading
+    std = env.unwrapped.scene.sensor.noise_std / np.sqrt(env.unwrapped.config.start.tare_samples)
+    assert np.all(np.abs(reading - np.asarray(RIG_BIAS)) < 5.0 * std + 1e-4), "bias plus averaged noise"
+    assert np.all(np.abs(plain.unwrapped.free_space_reading) < 5.0 * std + 1e-4)
+    np.testing.assert_allclose(obs[7:13] - obs_plain[7:13], RIG_BIAS, atol=1e-9,
+                               err_msg="the observation is not biased with it (the noise draws are the same)")
+    instant = gym.make(ENV_ID, task="light", start={"procedure": "instant"})
+    instant.reset(seed=0)
+    assert instant.unwrapped.free_space_reading is None
+    for e in (env, plain, instant):
+        e.close()
+
+
+def test_the_agent_tares_with_the_free_space_reading_only() -> None:
+    """The tare subtracts the env's free-space reading (a measurement); without one the reading stays as read."""
+    env = gym.make(ENV_ID, task="light", perturbation={"ft_bias": RIG_BIAS})
+    agent = make_agent("qp_robust", calibration=QUIET)
+    obs, _ = env.reset(seed=0)
+    agent.reset(env)
+    agent.act(obs)
+    assert agent.info["tared"]
+    np.testing.assert_array_equal(agent._tare, env.unwrapped.free_space_reading)
+    instant = gym.make(ENV_ID, task="light", start={"procedure": "instant"})
+    obs, _ = instant.reset(seed=0)
+    agent.reset(instant)
+    agent.act(obs)
+    assert not agent.info["tared"]
+    np.testing.assert_array_equal(agent._tare, np.zeros(6))
+    env.close()
+    instant.close()
+
+
+@pytest.mark.slow
+def test_the_robust_agent_tilts_under_the_rigs_bias_and_the_untared_one_does_not() -> None:
+    """At the rig's bias level and low friction the tared agent succeeds; the same agent untared fails."""
+    kwargs = {"task": "light", "perturbation": {"ft_bias": RIG_BIAS, "friction": 0.5, "pad_thickness": 0.004}}
+    info, agent = _episode(make_agent("qp_robust", calibration=QUIET), **kwargs)
+    assert info["is_success"], info["failure_reasons"]
+    assert agent.info["tared"] and agent.degradations["hold"] == 0
+    info, agent = _episode(make_agent("qp_robust", calibration=QUIET, tare="none"), **kwargs)
+    assert not info["is_success"] and not agent.info["tared"]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("target, perturbation", [
+    (20.0, {}), (45.0, {}), (80.0, {}),
+    (60.0, {"table_z_offset": 0.003}), (60.0, {"table_z_offset": -0.003}),
+])
+def test_the_robust_agent_reaches_targets_and_survives_table_errors(target: float, perturbation: dict) -> None:
+    """Targets 20-80 deg at the task's friction and the table 3 mm off, within the task's tolerance, sealed."""
+    info, agent = _episode(make_agent("qp_robust", calibration=QUIET), task="light", target_angle_deg=target,
+                           perturbation=perturbation)
+    assert info["is_success"] and info["failure"] is None and info["sealed"], info["failure_reasons"]
+    assert abs(np.rad2deg(info["object_angle"]) - target) <= 3.0

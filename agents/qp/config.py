@@ -130,6 +130,10 @@ class ControlQPConfig:
             steps; one that needs a small change makes it with the tight bound. None: the
             same as ``displacement_step``.
         preload_step_growth: see ``preload_displacement_step`` (> 1).
+        preload_friction_margin: the flat block's QP's cones at ``(1 - this) * friction``
+            at all four edge ends; None: ``friction_margin``. While the block is flat its
+            wrench is being reshaped in large steps through the cup model, and a cone on
+            its edge lets the block slide on its face.
         displacement_step_relaxation: when every retry above is still infeasible, the
             bound is widened by each factor (> 1) in turn and the tilt goal, then its
             ``step_fractions``, tried again (counted as ``trust``): a bound that only
@@ -173,6 +177,7 @@ class ControlQPConfig:
     displacement_step: tuple[float, float] | None = None
     preload_displacement_step: tuple[float, float] | None = None
     preload_step_growth: float = 1.5
+    preload_friction_margin: float | None = None
     displacement_step_relaxation: tuple[float, ...] = ()
     normal_force: float = 4.0
     late_normal_force: float = 1.5
@@ -309,6 +314,8 @@ class QPAgentConfig:
                 or not all(v > 0.0 for v in c.preload_displacement_step)):
             raise ConfigError(f"controller.preload_displacement_step must be two positive values (m, rad) with "
                               f"displacement_step set, or null, got {c.preload_displacement_step}")
+        if c.preload_friction_margin is not None and not 0.0 <= c.preload_friction_margin < 1.0:
+            raise ConfigError(f"controller.preload_friction_margin must lie in [0, 1), got {c.preload_friction_margin}")
         if not c.preload_step_growth > 1.0:
             raise ConfigError(f"controller.preload_step_growth must exceed 1, got {c.preload_step_growth}")
         if any(not f > 1.0 for f in c.displacement_step_relaxation):

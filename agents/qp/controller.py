@@ -49,7 +49,7 @@ class ControlPlan:
     normal_force: float  # threshold of the problem solved (eq. 10), N
     result: QPResult
     friction: float = 1.0  # the cones' coefficient of the problem solved (eq. 9)
-    degradation: str = "none"  # "none", "preload", "threshold", "step", "trust", "soft_cone" or "hold": which problem gave it
+    degradation: str = "none"  # "none" or one of agents.qp.agent.DEGRADATIONS: which problem gave it
     cone_violation: float = 0.0  # N: the soft cones' largest slack (eq. 9 violated by it); 0 for the hard cones
 
 
@@ -330,6 +330,8 @@ class TiltController(ContactSchedule):
             T[3:6, 3 * end:3 * end + 3] = skew(far[end] - s.object_position)
         qp.set(self.p_Tfar, T)
         c = self.config
+        if c.preload_friction_margin is not None:
+            qp.set(self.p_mu, self.told_friction * (1.0 - c.preload_friction_margin))  # eq. 9, the flat block's cones
         if self.p_JX is not None and c.preload_displacement_step is not None:
             # the first preload step in a row at the tight bound, each next one wider, up to the preload's bound
             d_t, d_r = c.preload_displacement_step
