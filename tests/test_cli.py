@@ -44,6 +44,9 @@ def _error_line(capsys: pytest.CaptureFixture[str], command: Callable[[Sequence[
         (["--agent", "sac", "--model", "no/such/model.zip"], "no/such/model"),
         (["--agent", "qp_point_finger", "--effector", "suction_cup"], "--effector point_finger"),
         (["--agent", "qp_point_finger", "--suite", "paper", "--only", "light"], "point finger"),
+        (["--suite", "robust", "--agents", "qp,nosuch"], "nosuch"),
+        (["--suite", "robust", "--only", "zzz"], "matches no scenario"),
+        (["--agents", "qp"], "--suite robust"),
     ],
 )
 def test_evaluate_user_errors_are_one_line(capsys: pytest.CaptureFixture[str], tmp_path: Path, argv: list[str],

@@ -11,6 +11,8 @@ task, their calibration data and observations only (not the true friction).
 
 from __future__ import annotations
 
+import dataclasses
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -46,7 +48,10 @@ def test_the_robust_preset_moves_only_named_switches_off_the_paper() -> None:
     assert paper.displacement_step is None and paper.displacement_step_relaxation == ()
     assert paper.max_goal_step_deg == 1.0, "the paper's reference: 1 deg per step"
     assert QPAgentConfig().tare == "none" and load_agent_config("qp_robust").tare == "free_space"
-    assert load_agent_config("qp").controller == paper, "the qp preset is the paper's agent"
+    qp = load_agent_config("qp")
+    assert dataclasses.replace(qp.controller, friction=None) == paper and qp.controller.friction == 1.0, \
+        "the qp preset is the paper's agent: only the paper's friction of 1.0 written out"
+    assert qp.tare == "none"
 
 
 @pytest.mark.slow
@@ -60,7 +65,7 @@ def test_the_paper_agent_slips_at_half_the_friction_it_is_told() -> None:
     {"task": "light", "perturbation": {"friction": 0.4}},
     {"task": "light", "finger_offset": 0.00768, "tilt_direction": "ccw", "perturbation": {"friction": 0.4}},
     {"task": "light", "finger_offset": 0.01536, "perturbation": {"friction": 1.0}},
-    {"task": "light", "finger_offset": 0.0, "perturbation": {"friction": 0.4}},
+    {"task": "light", "finger_offset": 0.0, "perturbation": {"friction": 0.6}},
     {"task": "light", "finger_offset": -0.01536, "tilt_direction": "ccw", "perturbation": {"friction": 0.4}},
     {"task": "light", "finger_offset": -0.02304, "perturbation": {"friction": 0.4}},
     {"task": "light", "finger_offset": -0.02304, "perturbation": {"friction": 1.0}},
