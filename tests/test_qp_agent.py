@@ -316,7 +316,7 @@ def test_degradation_settings_are_checked() -> None:
     for bad in ({"threshold_relaxation": [1.5]}, {"step_fractions": [1.0]}, {"friction": 0.0},
                 {"preload_weight": -1.0}, {"cone_slack_weight": 0.0}, {"min_normal_force": -1.0},
                 {"displacement_step": [0.001]}, {"displacement_step": [0.0, 0.01]},
-                {"preload_displacement_step": [0.001, 0.03]}, {"displacement_step_relaxation": [0.5]},
+                {"preload_displacement_step": [0.001, -0.03]}, {"displacement_step_relaxation": [0.5]},
                 {"preload_step_growth": 1.0}, {"preload_friction_margin": 1.0}):
         with pytest.raises(ConfigError, match=next(iter(bad))):
             load_agent_config(controller=bad)

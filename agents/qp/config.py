@@ -128,7 +128,7 @@ class ControlQPConfig:
             ``preload_step_growth`` times the last, up to this. A block that needs a large
             wrench change before it tilts (the cup behind its centre) gets there in a few
             steps; one that needs a small change makes it with the tight bound. None: the
-            same as ``displacement_step``.
+            same as ``displacement_step``; unused without ``displacement_step``.
         preload_step_growth: see ``preload_displacement_step`` (> 1).
         preload_friction_margin: the flat block's QP's cones at ``(1 - this) * friction``
             at all four edge ends; None: ``friction_margin``. While the block is flat its
@@ -310,10 +310,9 @@ class QPAgentConfig:
             raise ConfigError(f"controller.displacement_step must be two positive values (m, rad) or null, "
                               f"got {c.displacement_step}")
         if c.preload_displacement_step is not None and (
-                c.displacement_step is None or len(c.preload_displacement_step) != 2
-                or not all(v > 0.0 for v in c.preload_displacement_step)):
-            raise ConfigError(f"controller.preload_displacement_step must be two positive values (m, rad) with "
-                              f"displacement_step set, or null, got {c.preload_displacement_step}")
+                len(c.preload_displacement_step) != 2 or not all(v > 0.0 for v in c.preload_displacement_step)):
+            raise ConfigError(f"controller.preload_displacement_step must be two positive values (m, rad) or null, "
+                              f"got {c.preload_displacement_step}")
         if c.preload_friction_margin is not None and not 0.0 <= c.preload_friction_margin < 1.0:
             raise ConfigError(f"controller.preload_friction_margin must lie in [0, 1), got {c.preload_friction_margin}")
         if not c.preload_step_growth > 1.0:
