@@ -181,6 +181,8 @@ def _check(args: argparse.Namespace) -> re.Pattern[str] | None:
                          f"not --agent {args.agent}")
     if args.agents is not None and args.suite != "robust":
         raise UsageError("--agents applies to --suite robust only")
+    if args.suite == "robust" and args.ray is not None:
+        raise UsageError("--suite robust runs its episodes in this process; leave out --ray")
     if args.suite == "robust" and (args.calibration is not None or args.cup_law is not None):
         raise UsageError("--suite robust runs each agent on its own calibration and the shipped cup law; "
                          "leave out --calibration and --cup-law")
