@@ -118,16 +118,16 @@ def _env_row(args: argparse.Namespace) -> tuple[str, dict[str, Any]]:
 
     import suction_gym  # noqa: F401  (registers the env)
     from suction_gym.hardware.config import load_rig_config
-    from suction_gym.hardware.twin import free_udp_port, start_twin_process
+    from suction_gym.hardware.twin import TwinProcess, free_udp_port
 
     port = free_udp_port()
     rig = load_rig_config(args.config, {"egm": {"port": port, "realtime_priority": args.priority},
                                         "netft": {"rdt_port": 0, "http_port": 0}, "rws": {"port": 0},
                                         "twin": {"realtime_priority": args.priority}})
-    _, stop_twin, info = start_twin_process(rig)
+    twin = TwinProcess(rig).start()
     env = None
     try:
-        env = gym.make("suction_gym/BlockTiltReal-v0", config=rig, overrides=info["overrides"])
+        env = gym.make("suction_gym/BlockTiltReal-v0", config=rig, overrides=twin.rig_overrides())
         agent = _agent(args.agent)
         angles = []
         for episode in range(args.episodes):
@@ -137,15 +137,15 @@ def _env_row(args: argparse.Namespace) -> tuple[str, dict[str, Any]]:
             while not done:
                 obs, _, terminated, truncated, step_info = env.step(agent.act(obs))
                 done = terminated or truncated
-            angles.append(_twin_state(info["rws_url"])["object_angle"])
-        stats = _twin_stats(info["rws_url"])
+            angles.append(twin.object_angle())
+        stats = twin.stats()
         stats["final_angles_deg"] = [math.degrees(a) for a in angles]
         stats["fault"] = step_info["fault"]
         return args.agent, stats
     finally:
         if env is not None:
             env.close()
-        stop_twin()
+        twin.stop()
 
 
 def _agent(name: str) -> Any:
@@ -156,22 +156,6 @@ def _agent(name: str) -> Any:
     from agents.scripted import ScriptedTiltAgent
 
     return ScriptedTiltAgent()
-
-
-def _twin_get(url: str) -> dict[str, Any]:
-    import json
-    import urllib.request
-
-    with urllib.request.urlopen(url, timeout=5) as response:  # noqa: S310  (loopback twin)
-        return json.loads(response.read())
-
-
-def _twin_stats(base: str) -> dict[str, Any]:
-    return _twin_get(f"{base}/twin/stats")
-
-
-def _twin_state(base: str) -> dict[str, Any]:
-    return _twin_get(f"{base}/twin/state")
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -4,4 +4,28 @@ from __future__ import annotations
 
 import os
 
+import pytest
+
 os.environ.setdefault("MUJOCO_GL", "egl")
+
+
+@pytest.fixture(scope="module")
+def realtime_scheduling():
+    """Run this test process at SCHED_FIFO 5 for a module, as a rig's control PC runs the env.
+
+    The real-time twin tests time an env against devices on the same machine; a shared,
+    loaded machine would otherwise stall the env's F/T receiver thread and fail them for
+    the machine's sake. Where the OS refuses, the module runs at normal scheduling.
+    """
+    import os
+
+    try:
+        before = os.sched_getscheduler(0), os.sched_getparam(0)
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(5))
+    except (AttributeError, OSError):
+        yield "normal"
+        return
+    try:
+        yield "SCHED_FIFO 5"
+    finally:
+        os.sched_setscheduler(0, before[0], before[1])

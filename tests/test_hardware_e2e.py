@@ -18,10 +18,10 @@ import pytest
 
 from agents.scripted import ScriptedTiltAgent
 from suction_gym.hardware import REAL_ENV_ID
-from suction_gym.hardware.twin import Twin, loopback_rig_config
+from suction_gym.hardware.twin import TwinProcess, loopback_rig_config
 
 # Real-time loopback runs against the twin: deselected by default (pyproject, docs/safety.md).
-pytestmark = pytest.mark.realtime
+pytestmark = [pytest.mark.realtime, pytest.mark.usefixtures("realtime_scheduling")]
 
 RIG = {"safety": {"egm_timeout": 0.15, "ft_timeout": 0.15}, "episode": {"sigint_handler": False}}
 
@@ -30,13 +30,13 @@ RIG = {"safety": {"egm_timeout": 0.15, "ft_timeout": 0.15}, "episode": {"sigint_
 def twin():
     gc.collect()
     gc.freeze()  # the twin shares this process: keep collector pauses short
-    twin = Twin(loopback_rig_config("twin", RIG)).start()
+    twin = TwinProcess(loopback_rig_config("twin", RIG)).start()
     yield twin
     twin.stop()
     gc.unfreeze()
 
 
-def _run(env: gym.Env, agent, twin: Twin) -> tuple[dict, list[float]]:
+def _run(env: gym.Env, agent, twin: TwinProcess) -> tuple[dict, list[float]]:
     obs, info = env.reset(seed=0)
     agent.reset(env)
     errors = []
@@ -49,7 +49,7 @@ def _run(env: gym.Env, agent, twin: Twin) -> tuple[dict, list[float]]:
     return info, errors
 
 
-def test_scripted_agent_tilts_the_light_block_through_the_hardware_stack(twin: Twin) -> None:
+def test_scripted_agent_tilts_the_light_block_through_the_hardware_stack(twin: TwinProcess) -> None:
     env = gym.make(REAL_ENV_ID, config=twin.rig, overrides=twin.rig_overrides())
     try:
         info, errors = _run(env, ScriptedTiltAgent(), twin)
@@ -67,7 +67,7 @@ def test_scripted_agent_tilts_the_light_block_through_the_hardware_stack(twin: T
 
 
 @pytest.mark.slow
-def test_qp_agent_tilts_the_light_block_through_the_hardware_stack(twin: Twin) -> None:
+def test_qp_agent_tilts_the_light_block_through_the_hardware_stack(twin: TwinProcess) -> None:
     qp = pytest.importorskip("agents.qp.agent")
     agent = qp.QPAgent()
     env = gym.make(REAL_ENV_ID, config=twin.rig, overrides=twin.rig_overrides(),

@@ -23,10 +23,10 @@ from suction_gym.hardware.drivers.egm import decode_robot, decode_sensor
 from suction_gym.hardware.drivers.netft import CMD_SET_SOFTWARE_BIAS, CMD_STOP, STATUS_SATURATION, parse_records
 from suction_gym.hardware.drivers.rws import RwsAuthError
 from suction_gym.hardware.log import EGM, RDT, RX, TX, read_calls, read_datagrams
-from suction_gym.hardware.twin import Twin, loopback_rig_config
+from suction_gym.hardware.twin import TwinProcess, loopback_rig_config
 
 # Real-time loopback runs against the twin: deselected by default (pyproject, docs/safety.md).
-pytestmark = pytest.mark.realtime
+pytestmark = [pytest.mark.realtime, pytest.mark.usefixtures("realtime_scheduling")]
 
 REPO = Path(__file__).resolve().parents[1]
 START_Z = 0.1107  # the light task's nominal wrist height
@@ -42,7 +42,7 @@ MODULE_RIG = {
 FAST_RIG = {"safety": WATCHDOGS, "episode": {"approach_speed": 0.05, "settle_time": 0.1, "sigint_handler": False}}
 
 
-def _make(twin: Twin, **kwargs) -> gym.Env:
+def _make(twin: TwinProcess, **kwargs) -> gym.Env:
     return gym.make(REAL_ENV_ID, config=twin.rig, overrides=twin.rig_overrides(), **kwargs)
 
 
@@ -56,7 +56,7 @@ def _quiet_collector():
 
 @pytest.fixture(scope="module")
 def twin():
-    twin = Twin(loopback_rig_config("twin", MODULE_RIG)).start()
+    twin = TwinProcess(loopback_rig_config("twin", MODULE_RIG)).start()
     yield twin
     twin.stop()
 
@@ -81,7 +81,7 @@ def fresh(twin, env):
 
 @pytest.fixture()
 def own_twin():
-    twin = Twin(loopback_rig_config("twin", FAST_RIG)).start()
+    twin = TwinProcess(loopback_rig_config("twin", FAST_RIG)).start()
     yield twin
     twin.stop()
 
@@ -95,7 +95,7 @@ def _until(predicate, timeout: float = 2.0) -> bool:
     return bool(predicate())
 
 
-def _assert_shut_down(twin: Twin) -> None:
+def _assert_shut_down(twin: TwinProcess) -> None:
     """RDT stopped, RAPID stopped, vacuum off (twin.yaml's vacuum_on_close), EGM silent."""
     assert _until(lambda: twin.box.commands and twin.box.commands[-1] == CMD_STOP)
     assert not twin.box.streaming and not twin.robot.rapid_running and not twin.vacuum_on
@@ -105,7 +105,7 @@ def _assert_shut_down(twin: Twin) -> None:
 
 
 # ---------------------------------------------------------------------- API
-def test_spaces_and_task_equal_the_simulations(twin: Twin) -> None:
+def test_spaces_and_task_equal_the_simulations(twin: TwinProcess) -> None:
     for kwargs in ({}, {"task": "heavy", "finger_offset": 0.005, "target_angle_deg": 45.0}):
         sim = gym.make("suction_gym/BlockTilt-v0", **kwargs)
         real = _make(twin, **kwargs)
@@ -123,7 +123,7 @@ def test_spaces_and_task_equal_the_simulations(twin: Twin) -> None:
             sim.close()
 
 
-def test_reset_observes_what_the_twin_simulates(twin: Twin, fresh: gym.Env) -> None:
+def test_reset_observes_what_the_twin_simulates(twin: TwinProcess, fresh: gym.Env) -> None:
     obs, info = fresh.reset(options={"bias": True})
     assert fresh.observation_space.contains(obs) and info["fault"] is None and twin.sealed
     position, quat = twin.robot_pose_task()
@@ -142,7 +142,7 @@ def test_reset_observes_what_the_twin_simulates(twin: Twin, fresh: gym.Env) -> N
 
 
 # ---------------------------------------------------------------------- commands refused or limited
-def test_nan_and_inf_actions_are_refused_before_anything_is_sent(twin: Twin, fresh: gym.Env) -> None:
+def test_nan_and_inf_actions_are_refused_before_anything_is_sent(twin: TwinProcess, fresh: gym.Env) -> None:
     egm = fresh.unwrapped.egm
     motion = egm.status().motion_id
     since = time.monotonic()  # the set-points the twin received from now on (its log is a bounded deque)
@@ -157,7 +157,7 @@ def test_nan_and_inf_actions_are_refused_before_anything_is_sent(twin: Twin, fre
     assert not fresh.step(np.zeros(6))[2]  # the env goes on
 
 
-def test_step_and_cycle_motion_limits(twin: Twin, fresh: gym.Env) -> None:
+def test_step_and_cycle_motion_limits(twin: TwinProcess, fresh: gym.Env) -> None:
     before = fresh.unwrapped._cmd_p.copy()
     since = time.monotonic()
     _, _, terminated, _, info = fresh.step(np.array([1.0, -1.0, 0.0, 0.0, 0.0, 0.0]))  # 7.1 mm > 6 mm per step
@@ -176,7 +176,7 @@ def test_step_and_cycle_motion_limits(twin: Twin, fresh: gym.Env) -> None:
     np.testing.assert_allclose(position, info["commanded_position"], atol=5e-4)
 
 
-def test_workspace_box_refuses_a_commanded_pose(twin: Twin, fresh: gym.Env) -> None:
+def test_workspace_box_refuses_a_commanded_pose(twin: TwinProcess, fresh: gym.Env) -> None:
     up = np.array([0.0, 0.0, 1.0, 0.0, 0.0, 0.0])  # 5 mm up per step; the box ends 15 mm above the start
     for _ in range(3):
         _, _, terminated, _, info = fresh.step(up)
@@ -191,14 +191,14 @@ def test_workspace_box_refuses_a_commanded_pose(twin: Twin, fresh: gym.Env) -> N
         fresh.step(np.zeros(6))
 
 
-def test_tilt_cone_refuses_a_commanded_pose(twin: Twin, fresh: gym.Env) -> None:
+def test_tilt_cone_refuses_a_commanded_pose(twin: TwinProcess, fresh: gym.Env) -> None:
     motion = fresh.unwrapped.egm.status().motion_id
     _, _, terminated, _, info = fresh.step(np.array([0.0, 0.0, 0.0, 0.0, 1.0, 0.0]))  # 5.7 deg > the 3 deg cone
     assert terminated and "cone" in info["fault"]
     assert fresh.unwrapped.egm.status().motion_id == motion
 
 
-def test_measured_pose_outside_the_box_is_a_fault_and_the_robot_holds(twin: Twin, fresh: gym.Env) -> None:
+def test_measured_pose_outside_the_box_is_a_fault_and_the_robot_holds(twin: TwinProcess, fresh: gym.Env) -> None:
     twin.faults.feedback_offset = (0.0, 0.0, 0.03)  # the controller reports the wrist 3 cm higher
     for _ in range(5):  # the 3 cm jump is first taken for a corrupted datagram, until the robot could have moved so
         _, _, terminated, _, info = fresh.step(np.array([0.5, 0.0, 0.0, 0.0, 0.0, 0.0]))
@@ -217,7 +217,7 @@ def test_measured_pose_outside_the_box_is_a_fault_and_the_robot_holds(twin: Twin
     ({"rdt_silence": True}, "ft_timeout"),
     ({"rdt_status": STATUS_SATURATION}, "ft_status:"),
 ])
-def test_watchdogs_and_status_word_end_the_episode_and_the_robot_holds(twin: Twin, fresh: gym.Env, fault: dict,
+def test_watchdogs_and_status_word_end_the_episode_and_the_robot_holds(twin: TwinProcess, fresh: gym.Env, fault: dict,
                                                                       expected: str) -> None:
     fresh.step(np.zeros(6))
     twin.faults.update(**fault)
@@ -236,7 +236,7 @@ def test_watchdogs_and_status_word_end_the_episode_and_the_robot_holds(twin: Twi
     np.testing.assert_allclose(twin.robot_pose_task()[0], held, atol=1e-9)
 
 
-def test_no_motion_while_motors_are_off(twin: Twin, fresh: gym.Env) -> None:
+def test_no_motion_while_motors_are_off(twin: TwinProcess, fresh: gym.Env) -> None:
     twin.set_motors(False)
     time.sleep(0.02)
     before = twin.robot_pose_task()[0]
@@ -250,7 +250,7 @@ def test_no_motion_while_motors_are_off(twin: Twin, fresh: gym.Env) -> None:
 
 
 @pytest.mark.parametrize("level", ["hold", "retreat"])
-def test_wrench_limits_hold_or_retreat_then_end_the_episode(twin: Twin, fresh: gym.Env, level: str) -> None:
+def test_wrench_limits_hold_or_retreat_then_end_the_episode(twin: TwinProcess, fresh: gym.Env, level: str) -> None:
     fresh.step(np.zeros(6))
     force = -30.0 if level == "hold" else -45.0  # beyond 25 N (hold) or 40 N (retreat)
     before = twin.robot_pose_task()[0]
@@ -267,7 +267,7 @@ def test_wrench_limits_hold_or_retreat_then_end_the_episode(twin: Twin, fresh: g
         assert not twin.vacuum_on
 
 
-def test_bias_only_when_commanded(twin: Twin, fresh: gym.Env) -> None:
+def test_bias_only_when_commanded(twin: TwinProcess, fresh: gym.Env) -> None:
     pipeline = fresh.unwrapped.pipeline
     biases = twin.box.commands.count(CMD_SET_SOFTWARE_BIAS)
     bias = pipeline.bias.copy()
@@ -282,7 +282,7 @@ def test_bias_only_when_commanded(twin: Twin, fresh: gym.Env) -> None:
         fresh.reset(options={"bais": True})
 
 
-def test_lossy_reordering_network_with_garbage_is_counted_and_survived(twin: Twin, fresh: gym.Env) -> None:
+def test_lossy_reordering_network_with_garbage_is_counted_and_survived(twin: TwinProcess, fresh: gym.Env) -> None:
     twin.faults.update(egm_loss=0.05, egm_reorder=0.05, egm_garbage=0.03, rdt_loss=0.05, rdt_reorder=0.05,
                        rdt_garbage=0.03)
     for _ in range(12):
@@ -294,7 +294,7 @@ def test_lossy_reordering_network_with_garbage_is_counted_and_survived(twin: Twi
 
 
 # ---------------------------------------------------------------------- shutdown, dry run, logs
-def test_close_shuts_down_cleanly_and_logs_everything_for_replay(own_twin: Twin, tmp_path: Path) -> None:
+def test_close_shuts_down_cleanly_and_logs_everything_for_replay(own_twin: TwinProcess, tmp_path: Path) -> None:
     env = _make(own_twin, log_dir=tmp_path)
     env.reset(seed=0)
     for _ in range(3):
@@ -318,7 +318,7 @@ def test_close_shuts_down_cleanly_and_logs_everything_for_replay(own_twin: Twin,
     assert calls[-1] == {**calls[-1], "event": "shutdown", "reason": "close"}
 
 
-def test_an_exception_inside_step_shuts_down_cleanly(own_twin: Twin) -> None:
+def test_an_exception_inside_step_shuts_down_cleanly(own_twin: TwinProcess) -> None:
     calls = []
 
     def broken_estimator(obs: np.ndarray) -> float:
@@ -339,7 +339,7 @@ def test_an_exception_inside_step_shuts_down_cleanly(own_twin: Twin) -> None:
     env.close()
 
 
-def test_sigint_shuts_down_cleanly(own_twin: Twin) -> None:
+def test_sigint_shuts_down_cleanly(own_twin: TwinProcess) -> None:
     script = textwrap.dedent("""
         import json, sys, time
         import gymnasium as gym
@@ -378,7 +378,7 @@ def test_sigint_shuts_down_cleanly(own_twin: Twin) -> None:
     _assert_shut_down(own_twin)
 
 
-def test_dry_run_observes_but_never_moves_or_switches(own_twin: Twin) -> None:
+def test_dry_run_observes_but_never_moves_or_switches(own_twin: TwinProcess) -> None:
     own_twin.set_motors(True)
     own_twin.robot.rapid_running = True  # the operator started the EGM program by hand
     env = _make(own_twin, dry_run=True)
@@ -397,7 +397,7 @@ def test_dry_run_observes_but_never_moves_or_switches(own_twin: Twin) -> None:
     assert own_twin.vacuum_on and own_twin.robot.rapid_running
 
 
-def test_authentication_failure_stops_the_reset_cleanly(own_twin: Twin) -> None:
+def test_authentication_failure_stops_the_reset_cleanly(own_twin: TwinProcess) -> None:
     own_twin.faults.rws_auth_failure = True
     env = _make(own_twin)
     with pytest.raises(RwsAuthError):
@@ -409,7 +409,7 @@ def test_authentication_failure_stops_the_reset_cleanly(own_twin: Twin) -> None:
 
 def test_robotware7_rig_runs_over_https_with_basic_auth() -> None:
     rig = loopback_rig_config("twin", {**FAST_RIG, "rws": {"version": 7, "vacuum_signal": "EtherCAT/DSQC1030/DO_VAC"}})
-    twin = Twin(rig).start()
+    twin = TwinProcess(rig).start()
     try:
         env = _make(twin)
         try:

@@ -19,10 +19,10 @@ from suction_gym.hardware import REAL_ENV_ID
 from suction_gym.hardware.drivers.netft import STATUS_SATURATION
 from suction_gym.hardware.geometry import Pose
 from suction_gym.hardware.real.safety import check_pose
-from suction_gym.hardware.twin import Twin, loopback_rig_config
+from suction_gym.hardware.twin import TwinProcess, loopback_rig_config
 
 # Real-time loopback runs against the twin: deselected by default (pyproject, docs/safety.md).
-pytestmark = pytest.mark.realtime
+pytestmark = [pytest.mark.realtime, pytest.mark.usefixtures("realtime_scheduling")]
 
 START_Z = 0.1107  # the light task's nominal wrist height
 WATCHDOGS = {"egm_timeout": 0.15, "ft_timeout": 0.15}  # the twin shares this process: a little slack
@@ -32,7 +32,7 @@ RIG = {
 }
 
 
-def _make(twin: Twin, **kwargs) -> gym.Env:
+def _make(twin: TwinProcess, **kwargs) -> gym.Env:
     return gym.make(REAL_ENV_ID, config=twin.rig, overrides=twin.rig_overrides(), **kwargs)
 
 
@@ -46,7 +46,7 @@ def _quiet_collector():
 
 @pytest.fixture(scope="module")
 def twin():
-    twin = Twin(loopback_rig_config("twin", RIG)).start()
+    twin = TwinProcess(loopback_rig_config("twin", RIG)).start()
     yield twin
     twin.stop()
 
@@ -69,7 +69,7 @@ def fresh(twin, env):
     twin.set_motors(True)
 
 
-def _set_points_task(twin: Twin, since: float) -> list[Pose]:
+def _set_points_task(twin: TwinProcess, since: float) -> list[Pose]:
     """The set-points the twin's controller received since ``since`` (monotonic), in the task frame."""
     task_from_egm = Pose.from_values(twin.rig.egm_from_task).inverse()
     return [task_from_egm * Pose(p, q) for t, p, q in list(twin.egm.sensor_poses) if t >= since]
@@ -82,7 +82,7 @@ def _set_points_task(twin: Twin, since: float) -> list[Pose]:
     {"egm_jump": (0.0, 0.0, -0.19)},
     {"feedback_offset": (0.0, 0.0, -0.19)},  # a whole stream that says so: the resync pose is refused
 ], ids=["missing_z", "missing_u0", "jump_outside_box", "offset_stream"])
-def test_a_malformed_egm_robot_after_a_gap_never_becomes_the_set_point(twin: Twin, fresh: gym.Env, bad: dict) -> None:
+def test_a_malformed_egm_robot_after_a_gap_never_becomes_the_set_point(twin: TwinProcess, fresh: gym.Env, bad: dict) -> None:
     egm = fresh.unwrapped.egm
     safety = fresh.unwrapped.safety
     fresh.step(np.zeros(6))
@@ -107,7 +107,7 @@ def test_a_malformed_egm_robot_after_a_gap_never_becomes_the_set_point(twin: Twi
     np.testing.assert_allclose(twin.robot_pose_task()[0], before, atol=3e-3)  # the robot stayed (not 19 cm down)
 
 
-def test_a_measured_pose_jumping_further_than_the_robot_can_move_is_ignored(twin: Twin, fresh: gym.Env) -> None:
+def test_a_measured_pose_jumping_further_than_the_robot_can_move_is_ignored(twin: TwinProcess, fresh: gym.Env) -> None:
     egm = fresh.unwrapped.egm
     fresh.step(np.zeros(6))
     time.sleep(0.05)
@@ -131,7 +131,7 @@ def test_a_measured_pose_jumping_further_than_the_robot_can_move_is_ignored(twin
     ({"wrench_offset": (0.0, 0.0, -30.0, 0.0, 0.0, 0.0)}, "wrench_hold"),  # beyond the 25 N hold level
     ({"rdt_silence": True}, "ft_timeout"),
 ], ids=["wrench", "ft_silence"])
-def test_a_fault_between_steps_is_latched_and_ends_the_next_step(twin: Twin, fresh: gym.Env, fault: dict,
+def test_a_fault_between_steps_is_latched_and_ends_the_next_step(twin: TwinProcess, fresh: gym.Env, fault: dict,
                                                                  expected: str) -> None:
     egm = fresh.unwrapped.egm
     assert not fresh.step(np.zeros(6))[2]
@@ -150,7 +150,7 @@ def slow_rig():
     """A twin and env whose per-cycle limit makes a full step's motion outlast the step (5 mm at 5 mm/s)."""
     rig = loopback_rig_config("twin", {**RIG, "safety": {**RIG["safety"], "max_cycle_translation": 0.00002,
                                                           "command_timeout": 0.2}})
-    twin = Twin(rig).start()
+    twin = TwinProcess(rig).start()
     env = _make(twin)
     yield twin, env
     env.close()
@@ -173,7 +173,7 @@ def test_a_silent_main_thread_holds_a_motion_still_under_way(slow_rig) -> None:
 # ---------------------------------------------------------------------- 3: ATI status latched
 @pytest.mark.parametrize("status", [1 << 3, STATUS_SATURATION], ids=["error_bit", "saturation"])
 @pytest.mark.parametrize("when", ["between_steps", "during_a_step"])
-def test_a_single_record_status_error_is_latched(twin: Twin, fresh: gym.Env, status: int, when: str) -> None:
+def test_a_single_record_status_error_is_latched(twin: TwinProcess, fresh: gym.Env, status: int, when: str) -> None:
     assert not fresh.step(np.zeros(6))[2]
     if when == "between_steps":
         twin.faults.rdt_status_once = status  # one record in a thousand per second, then healthy again
@@ -189,7 +189,7 @@ def test_a_single_record_status_error_is_latched(twin: Twin, fresh: gym.Env, sta
 
 
 # ---------------------------------------------------------------------- 2: only the configured senders
-def test_strangers_on_the_egm_and_rdt_ports_are_counted_and_dropped(twin: Twin, fresh: gym.Env) -> None:
+def test_strangers_on_the_egm_and_rdt_ports_are_counted_and_dropped(twin: TwinProcess, fresh: gym.Env) -> None:
     env = fresh.unwrapped
     assert not fresh.step(np.zeros(6))[2]
     twin.faults.update(egm_foreign=True, rdt_foreign=True)  # each genuine datagram preceded by a stranger's

@@ -18,18 +18,15 @@ twin-only HTTP endpoints on the RWS port (``/twin/state``, ``/twin/stats``,
 
 from __future__ import annotations
 
-import os
 import socket
 import tempfile
 import threading
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from suction_gym.hardware.config import RealRigConfig, TwinConfig
-from suction_gym.hardware.drivers.netutil import without_main_module
 from suction_gym.hardware.geometry import Pose, matrix_to_quat
 from suction_gym.hardware.log import DatagramLog
 from suction_gym.hardware.twin.egm_controller import EgmController
@@ -271,41 +268,3 @@ def free_udp_port(host: str = "127.0.0.1") -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
         sock.bind((host, 0))
         return int(sock.getsockname()[1])
-
-
-def run_twin_process(rig: RealRigConfig, log_dir: str | None, ready: Any, stop: Any) -> None:
-    """Target of a twin in its own process: start, report the ports, run until ``stop``."""
-    twin = Twin(rig, log_dir).start()
-    try:
-        ready.send({"rdt_port": twin.rdt_port, "http_port": twin.http_port, "rws_port": twin.rws_port,
-                    "rws_url": twin.rws_url, "tls_cert": twin.tls_cert, "overrides": twin.rig_overrides(),
-                    "pid": os.getpid()})
-        while not stop.wait(0.1):
-            pass
-    finally:
-        twin.stop()
-
-
-def start_twin_process(rig: RealRigConfig, log_dir: str | None = None,
-                       timeout: float = 60.0) -> tuple[Any, Callable[[], None], dict[str, Any]]:
-    """A twin in a spawned process (for benchmarks): (process, stop function, its ports)."""
-    import multiprocessing
-
-    ctx = multiprocessing.get_context("spawn")
-    parent, child = ctx.Pipe(duplex=False)
-    stop = ctx.Event()
-    process = ctx.Process(target=run_twin_process, args=(rig, log_dir, child, stop), daemon=True)
-    with without_main_module():
-        process.start()
-    if not parent.poll(timeout):
-        process.kill()
-        raise RuntimeError("the twin process did not start")
-    info = parent.recv()
-
-    def shutdown() -> None:
-        stop.set()
-        process.join(5.0)
-        if process.is_alive():
-            process.kill()
-
-    return process, shutdown, info
