@@ -23,7 +23,7 @@ import numpy as np
 import suction_gym  # noqa: F401  (registers the envs)
 from suction_gym.hardware import REAL_ENV_ID
 from suction_gym.hardware.real.env import HardwareError
-from suction_gym.hardware.twin import Twin, loopback_rig_config
+from suction_gym.hardware.twin import TwinProcess, loopback_rig_config
 
 # the tests' watchdogs (the twin shares this process, so a loaded machine pauses the "devices" too)
 RIG = {"safety": {"egm_timeout": 0.15, "ft_timeout": 0.15},
@@ -40,7 +40,7 @@ def _until_fault(env: Any, name: str, timeout: float = 2.0) -> float:
     return float("inf")
 
 
-def _between_steps(twin: Twin, env: gym.Env, faults: dict[str, Any], name: str) -> float:
+def _between_steps(twin: TwinProcess, env: gym.Env, faults: dict[str, Any], name: str) -> float:
     env.reset(seed=0)
     env.step(np.zeros(6))
     twin.faults.update(**faults)
@@ -50,7 +50,7 @@ def _between_steps(twin: Twin, env: gym.Env, faults: dict[str, Any], name: str) 
         twin.reset_faults()
 
 
-def _in_step(twin: Twin, env: gym.Env, faults: dict[str, Any], prefix: str) -> float:
+def _in_step(twin: TwinProcess, env: gym.Env, faults: dict[str, Any], prefix: str) -> float:
     env.reset(seed=0)
     env.step(np.zeros(6))
     twin.faults.update(**faults)
@@ -69,7 +69,7 @@ def _silent_main_thread(trials: int) -> list[float]:
     """A motion still under way (slow per-cycle limit) and the main thread silent: time from the step's return."""
     rig = loopback_rig_config("twin", {**RIG, "safety": {**RIG["safety"], "max_cycle_translation": 0.00002}})
     out = []
-    with Twin(rig) as twin:
+    with TwinProcess(rig) as twin:
         env = gym.make(REAL_ENV_ID, config=twin.rig, overrides=twin.rig_overrides())
         try:
             for _ in range(trials):
@@ -85,7 +85,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--trials", type=int, default=5)
     args = parser.parse_args(argv)
-    cases: list[tuple[str, Callable[[Twin, gym.Env], float]]] = [
+    cases: list[tuple[str, Callable[[TwinProcess, gym.Env], float]]] = [
         ("wrench beyond the hold level, between steps",
          lambda t, e: _between_steps(t, e, {"wrench_offset": (0.0, 0.0, -30.0, 0.0, 0.0, 0.0)}, "wrench_hold")),
         ("F/T stream silent, between steps", lambda t, e: _between_steps(t, e, {"rdt_silence": True}, "ft_timeout")),
@@ -94,7 +94,7 @@ def main(argv: list[str] | None = None) -> int:
         ("EGM stream silent, inside a step", lambda t, e: _in_step(t, e, {"egm_silence": True}, "egm_timeout")),
     ]
     rows = []
-    with Twin(loopback_rig_config("twin", RIG)) as twin:
+    with TwinProcess(loopback_rig_config("twin", RIG)) as twin:
         env = gym.make(REAL_ENV_ID, config=twin.rig, overrides=twin.rig_overrides())
         try:
             for name, case in cases:

@@ -21,6 +21,8 @@ def realtime_scheduling():
 
     try:
         before = os.sched_getscheduler(0), os.sched_getparam(0)
+        # threads started from here inherit it (the env's F/T receiver); child processes start at normal
+        # scheduling and ask for their own (suction_gym.hardware.drivers.netutil.starting_child)
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(5))
     except (AttributeError, OSError):
         yield "normal"

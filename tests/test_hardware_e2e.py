@@ -29,7 +29,7 @@ RIG = {"safety": {"egm_timeout": 0.15, "ft_timeout": 0.15}, "episode": {"sigint_
 @pytest.fixture()
 def twin():
     gc.collect()
-    gc.freeze()  # the twin shares this process: keep collector pauses short
+    gc.freeze()  # keep the env's collector pauses short
     twin = TwinProcess(loopback_rig_config("twin", RIG)).start()
     yield twin
     twin.stop()

@@ -30,7 +30,7 @@ pytestmark = [pytest.mark.realtime, pytest.mark.usefixtures("realtime_scheduling
 
 REPO = Path(__file__).resolve().parents[1]
 START_Z = 0.1107  # the light task's nominal wrist height
-# the twin runs in this process, so a pause here (a GC pass, a busy shared machine) pauses the "devices" too:
+# the twin runs in its own process; the env here still meets a shared machine's pauses (a GC pass, the load):
 # watchdogs a little longer than a real rig's, and objects made so far frozen out of the collector
 WATCHDOGS = {"egm_timeout": 0.15, "ft_timeout": 0.15}
 MODULE_RIG = {
@@ -339,6 +339,11 @@ def test_an_exception_inside_step_shuts_down_cleanly(own_twin: TwinProcess) -> N
     env.close()
 
 
+def _normal_scheduling() -> None:
+    """A script under test starts at normal scheduling, as a user's would (this process may be real-time)."""
+    os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+
+
 def test_sigint_shuts_down_cleanly(own_twin: TwinProcess) -> None:
     script = textwrap.dedent("""
         import json, sys, time
@@ -358,7 +363,7 @@ def test_sigint_shuts_down_cleanly(own_twin: TwinProcess) -> None:
     rig = rig_to_dict(own_twin.rig)
     process = subprocess.Popen([sys.executable, "-c", script, json.dumps(rig), json.dumps(own_twin.rig_overrides())],
                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=REPO,
-                               env={**os.environ, "PYTHONPATH": str(REPO)})
+                               env={**os.environ, "PYTHONPATH": str(REPO)}, preexec_fn=_normal_scheduling)
     try:
         line = ""
         deadline = time.monotonic() + 40

@@ -25,7 +25,7 @@ from suction_gym.hardware.twin import TwinProcess, loopback_rig_config
 pytestmark = [pytest.mark.realtime, pytest.mark.usefixtures("realtime_scheduling")]
 
 START_Z = 0.1107  # the light task's nominal wrist height
-WATCHDOGS = {"egm_timeout": 0.15, "ft_timeout": 0.15}  # the twin shares this process: a little slack
+WATCHDOGS = {"egm_timeout": 0.15, "ft_timeout": 0.15}  # a shared machine's pauses: a little slack
 RIG = {
     "safety": {"workspace_max": [0.20, 0.08, START_Z + 0.015], **WATCHDOGS},
     "episode": {"approach_speed": 0.05, "settle_time": 0.1, "sigint_handler": False},
@@ -82,7 +82,8 @@ def _set_points_task(twin: TwinProcess, since: float) -> list[Pose]:
     {"egm_jump": (0.0, 0.0, -0.19)},
     {"feedback_offset": (0.0, 0.0, -0.19)},  # a whole stream that says so: the resync pose is refused
 ], ids=["missing_z", "missing_u0", "jump_outside_box", "offset_stream"])
-def test_a_malformed_egm_robot_after_a_gap_never_becomes_the_set_point(twin: TwinProcess, fresh: gym.Env, bad: dict) -> None:
+def test_a_malformed_egm_robot_after_a_gap_never_becomes_the_set_point(twin: TwinProcess, fresh: gym.Env,
+                                                                        bad: dict) -> None:
     egm = fresh.unwrapped.egm
     safety = fresh.unwrapped.safety
     fresh.step(np.zeros(6))

@@ -86,9 +86,9 @@ def make_real_env(rig_name: str, twin: bool, agent: Any, dry_run: bool = False) 
     rig = load_rig_config(rig_name, {"twin": {"motors_on": True, "rapid_running": True}} if twin and dry_run else None)
     server, overrides = None, None
     if twin:
-        from suction_gym.hardware.twin import Twin
+        from suction_gym.hardware.twin import TwinProcess
 
-        server = Twin(rig).start()
+        server = TwinProcess(rig).start()  # its own process, as a rig's controller is its own computer
         overrides = server.rig_overrides()
 
     def estimator(obs: Any) -> float | None:

@@ -53,7 +53,7 @@ from suction_gym.hardware.drivers.netutil import (
     MalformedDatagram,
     sequence_delta,
     set_realtime,
-    without_main_module,
+    starting_child,
 )
 from suction_gym.hardware.geometry import Pose, quat_normalize
 from suction_gym.hardware.log import EGM, RX, TX, DatagramLog
@@ -642,7 +642,7 @@ class EgmClient:
             target=_worker_main, name="egm-worker", daemon=True,
             args=(self.config, self.safety, self.egm_from_task.as_values(), self._cmd, self._status, self._ft, child,
                   self._stop, self.log_path, os.getpid()))
-        with without_main_module():
+        with starting_child():
             self._process.start()
         child.close()
         if not parent.poll(self.config.start_timeout):

@@ -78,16 +78,28 @@ def set_realtime(priority: int | None) -> str:
 
 
 @contextlib.contextmanager
-def without_main_module() -> Iterator[None]:
-    """Hide ``__main__`` while a child process starts, so that it does not re-run the caller's script.
+def starting_child() -> Iterator[None]:
+    """Around a child process's start: hide ``__main__`` and start it at normal scheduling.
 
     The children's targets live in the package; they need nothing of ``__main__``, and a
-    script without an ``if __name__ == "__main__"`` guard would otherwise run again.
+    script without an ``if __name__ == "__main__"`` guard would otherwise run again. A
+    caller at real-time priority would hand it to the child, which then spends seconds
+    importing modules at real-time priority and eats the kernel's real-time budget (all
+    real-time tasks are throttled for the rest of the period); each child asks for its own
+    priority once it is up (:func:`set_realtime`).
     """
     main = sys.modules.get("__main__")
     sys.modules["__main__"] = types.ModuleType("__main__")
+    scheduling = None
+    with contextlib.suppress(AttributeError, OSError):
+        if os.sched_getscheduler(0) in (os.SCHED_FIFO, os.SCHED_RR):
+            scheduling = os.sched_getscheduler(0), os.sched_getparam(0)
+            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
     try:
         yield
     finally:
         if main is not None:
             sys.modules["__main__"] = main
+        if scheduling is not None:
+            with contextlib.suppress(OSError):
+                os.sched_setscheduler(0, *scheduling)

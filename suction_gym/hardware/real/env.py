@@ -242,7 +242,8 @@ class BlockTiltRealEnv(gym.Env):
         if status is None:
             s = self.egm.status()
             raise HardwareError(f"EGM did not come up on {self.egm_address} within {ep.egm_start_timeout} s "
-                                f"(received {s.received}, motors {s.motor_state}, EGM state {s.mci_state}); is the "
+                                f"(received {s.received}, the last {s.age:.3f} s ago, motors {s.motor_state}, "
+                                f"EGM state {s.mci_state}, foreign {s.foreign}, late {s.late}); is the "
                                 "controller sending to this address and the EGM RAPID program running?")
         self._connected = True
 

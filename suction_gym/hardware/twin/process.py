@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 
 from suction_gym.hardware.config import RealRigConfig
-from suction_gym.hardware.drivers.netutil import set_realtime, without_main_module
+from suction_gym.hardware.drivers.netutil import set_realtime, starting_child
 
 _PLAIN = (bool, int, float, complex, str, bytes, type(None), np.ndarray, np.generic, list, tuple, dict, set, frozenset,
           deque, Path)
@@ -138,7 +138,7 @@ class TwinProcess:
         ctx = multiprocessing.get_context("spawn")
         parent, child = ctx.Pipe(duplex=True)
         process = ctx.Process(target=_serve, args=(self._rig, self._log_dir, child), name="twin", daemon=True)
-        with without_main_module():
+        with starting_child():
             process.start()
         child.close()
         if not parent.poll(self._start_timeout):
