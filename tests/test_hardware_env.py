@@ -23,6 +23,7 @@ from suction_gym.hardware.drivers.egm import decode_robot, decode_sensor
 from suction_gym.hardware.drivers.netft import CMD_SET_SOFTWARE_BIAS, CMD_STOP, STATUS_SATURATION, parse_records
 from suction_gym.hardware.drivers.rws import RwsAuthError
 from suction_gym.hardware.log import EGM, RDT, RX, TX, read_calls, read_datagrams
+from suction_gym.hardware.real.env import HardwareError
 from suction_gym.hardware.twin import TwinProcess, loopback_rig_config
 
 # Real-time loopback runs against the twin: deselected by default (pyproject, docs/safety.md).
@@ -35,7 +36,7 @@ START_Z = 0.1107  # the light task's nominal wrist height
 WATCHDOGS = {"egm_timeout": 0.15, "ft_timeout": 0.15}
 MODULE_RIG = {
     "safety": {"workspace_max": [0.20, 0.08, START_Z + 0.015], "tilt_cone_deg": 3.0, "max_step_translation": 0.006,
-               **WATCHDOGS},
+               "max_cycle_translation": 0.0005, **WATCHDOGS},  # a slow per-cycle limit, to see it act
     "episode": {"approach_speed": 0.05, "bias_on_reset": False, "settle_time": 0.1, "sigint_handler": False},
     "wrench": {"bias_mode": "box"},
 }
@@ -189,6 +190,9 @@ def test_workspace_box_refuses_a_commanded_pose(twin: TwinProcess, fresh: gym.En
     np.testing.assert_allclose(twin.robot_pose_task()[0], held, atol=2e-4)  # nothing was sent
     with pytest.raises(RuntimeError, match="reset"):
         fresh.step(np.zeros(6))
+    obs, info = fresh.reset()  # from the box's edge (the set-point read back on it): the way back is allowed
+    assert info["fault"] is None
+    np.testing.assert_allclose(obs[0:3], fresh.unwrapped.task.initial_wrist_position, atol=1e-3)
 
 
 def test_tilt_cone_refuses_a_commanded_pose(twin: TwinProcess, fresh: gym.Env) -> None:
@@ -386,8 +390,11 @@ def test_sigint_shuts_down_cleanly(own_twin: TwinProcess) -> None:
 def test_dry_run_observes_but_never_moves_or_switches(own_twin: TwinProcess) -> None:
     own_twin.set_motors(True)
     own_twin.robot.rapid_running = True  # the operator started the EGM program by hand
-    env = _make(own_twin, dry_run=True)
+    # the template's operator prompt, and no terminal (pytest's stdin): a dry run places nothing, asks nothing
+    overrides = {**own_twin.rig_overrides(), "episode": {"reset_url": None, "operator_prompt": True}}
+    env = gym.make(REAL_ENV_ID, config=own_twin.rig, overrides=overrides, dry_run=True)
     try:
+        since = time.monotonic()
         obs, info = env.reset(seed=0)
         start = own_twin.robot_pose_task()[0]
         for _ in range(5):
@@ -396,10 +403,23 @@ def test_dry_run_observes_but_never_moves_or_switches(own_twin: TwinProcess) -> 
         assert info["dry_run"] and info["commanded_position"][0] - start[0] == pytest.approx(0.025, abs=1e-6)
         np.testing.assert_allclose(own_twin.robot_pose_task()[0], start, atol=1e-9)
         np.testing.assert_allclose(obs[0:3], start, atol=1e-6)
+        # what it sends (docs/safety.md): every answer is the pose the robot stood at when the stream began
+        answers = np.array([p for t, p, _ in list(own_twin.egm.sensor_poses) if t >= since])
+        assert len(answers) > 10 and np.ptp(answers, axis=0).max() < 1e-9
     finally:
         env.close()
     assert all(method == "GET" for method, _ in own_twin.rws.calls)  # no motors, RAPID or vacuum writes
     assert own_twin.vacuum_on and own_twin.robot.rapid_running
+
+
+def test_an_operator_prompt_without_a_terminal_is_an_error_not_a_hang(own_twin: TwinProcess) -> None:
+    overrides = {**own_twin.rig_overrides(), "episode": {"reset_url": None, "operator_prompt": True}}
+    env = gym.make(REAL_ENV_ID, config=own_twin.rig, overrides=overrides)
+    try:
+        with pytest.raises(HardwareError, match="operator_prompt"):
+            env.reset(seed=0)  # pytest's stdin is no terminal: it says so instead of blocking on input()
+    finally:
+        env.close()
 
 
 def test_authentication_failure_stops_the_reset_cleanly(own_twin: TwinProcess) -> None:

@@ -328,3 +328,16 @@ def test_fast_decode_rejects_missing_required_fields() -> None:
     msg.feedBack.cartesian.pos.x = 1.0  # no orientation
     with pytest.raises(MalformedDatagram):
         decode_robot(msg.SerializePartialToString())
+
+
+def test_a_commanded_pose_on_the_box_edge_passes_within_round_off_only() -> None:
+    """A set-point read back through the frame transforms sits an ulp or so past the edge: allowed; 1 um is not."""
+    safety = SafetyConfig()
+    limits = PoseLimits(safety)
+    down = (0.0, 1.0, 0.0, 0.0)
+    edge = (safety.workspace_max[0], 0.0, safety.workspace_max[2])
+    for offset, inside in ((1e-16, True), (1e-12, True), (1e-6, False)):
+        p = (edge[0] + offset, edge[1], edge[2] + offset)
+        assert p[0] > edge[0] and p[2] > edge[2]
+        assert limits.ok(p, down) is inside
+        assert (check_pose(safety, p, down) is None) is inside

@@ -53,8 +53,8 @@ safety:
   tilt_cone_deg: 75
   max_step_translation: 0.009
   max_step_rotation: 0.18
-  max_cycle_translation: 0.0004
-  max_cycle_rotation: 0.008
+  max_cycle_translation: 0.001     # m per 4 ms: a full step (max_step_*) streams within the 40 ms window
+  max_cycle_rotation: 0.02         # rad per 4 ms; lower both only with max_step_* (the env warns otherwise)
   force_hold: 20.0
   torque_hold: 0.8
   force_retreat: 30.0

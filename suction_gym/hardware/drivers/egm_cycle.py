@@ -34,6 +34,11 @@ class CycleLimits(Protocol):
 Vec = tuple[float, float, float]
 Quat = tuple[float, float, float, float]
 
+#: m and rad by which a commanded pose may pass the box or the cone: the round-off of a pose that went
+#: through the task -> EGM -> task transforms (1e-17 m), not a margin. Without it a set-point read back
+#: on the box's edge was "outside", and the move back into the box was refused (issue 13, item 5).
+COMMAND_TOLERANCE = 1e-9
+
 
 def qmul(a: Quat, b: Quat) -> Quat:
     aw, ax, ay, az = a
@@ -103,11 +108,11 @@ class PoseLimits:
         self.lo = tuple(float(v) for v in safety.workspace_min)
         self.hi = tuple(float(v) for v in safety.workspace_max)
         self.margin = float(safety.measured_margin)
-        self.cos_cone = math.cos(math.radians(min(180.0, safety.tilt_cone_deg)))
+        self.cos_cone = math.cos(min(math.pi, math.radians(safety.tilt_cone_deg) + COMMAND_TOLERANCE))
         self.cos_cone_measured = math.cos(math.radians(min(180.0, safety.tilt_cone_deg + safety.measured_margin_deg)))
 
     def ok(self, p: Vec, q: Quat, measured: bool = False) -> bool:
-        m = self.margin if measured else 0.0
+        m = self.margin if measured else COMMAND_TOLERANCE
         lo, hi = self.lo, self.hi
         if not (lo[0] - m <= p[0] <= hi[0] + m and lo[1] - m <= p[1] <= hi[1] + m and lo[2] - m <= p[2] <= hi[2] + m):
             return False

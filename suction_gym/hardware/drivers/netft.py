@@ -49,12 +49,32 @@ RECORD = struct.Struct(">III6i")
 #: status bit 17: a gauge is saturated; every other set bit is an error too
 STATUS_SATURATION = 1 << 17
 
-#: SI factor of each force and torque unit of the box (strings of netftapi2.xml, codes of older firmware)
+#: SI factor of each force and torque unit of the box (strings of netftapi2.xml, codes of older firmware),
+#: keyed by :func:`unit_key` (lower case, no spaces, "-" between factors)
 FORCE_UNITS = {"n": 1.0, "lbf": 4.4482216152605, "klbf": 4448.2216152605, "kn": 1000.0, "kgf": 9.80665,
                "gf": 0.00980665}
-TORQUE_UNITS = {"n-m": 1.0, "nm": 1.0, "n-mm": 1e-3, "nmm": 1e-3, "lbf-in": 0.1129848290276167,
-                "lbf-ft": 1.3558179483314004, "kn-m": 1000.0, "knm": 1000.0, "kgf-cm": 0.0980665,
+TORQUE_UNITS = {"n-m": 1.0, "n-mm": 1e-3, "n-cm": 1e-2, "lbf-in": 0.1129848290276167, "lbf-ft": 1.3558179483314004,
+                "kn-m": 1000.0, "kgf-cm": 0.0980665, "kgf-m": 9.80665, "gf-cm": 0.0000980665,
                 "ozf-in": 0.00706155181422604}
+#: other spellings seen in box configurations and other parsers -> the key above
+UNIT_ALIASES = {"newton": "n", "newtons": "n", "lb": "lbf", "lbs": "lbf", "klb": "klbf", "kg": "kgf", "g": "gf",
+                "nm": "n-m", "nmm": "n-mm", "ncm": "n-cm", "knm": "kn-m", "lbin": "lbf-in", "lb-in": "lbf-in",
+                "in-lb": "lbf-in", "in-lbf": "lbf-in", "inlb": "lbf-in", "lbft": "lbf-ft", "lb-ft": "lbf-ft",
+                "ft-lb": "lbf-ft", "ft-lbf": "lbf-ft", "ftlb": "lbf-ft", "kg-cm": "kgf-cm", "kgcm": "kgf-cm",
+                "kgfcm": "kgf-cm", "kg-m": "kgf-m", "kgm": "kgf-m", "g-cm": "gf-cm", "gcm": "gf-cm", "oz-in": "ozf-in",
+                "ozin": "ozf-in", "in-oz": "ozf-in"}
+
+
+def unit_key(unit: str) -> str:
+    """The unit tables' key of a unit string: ``"N m"``, ``"N*m"``, ``"N·m"``, ``"Nm"`` are all ``"n-m"``."""
+    key = unit.strip().lower()
+    for separator in (" ", "*", "\u00b7", ".", "_"):
+        key = key.replace(separator, "-")
+    while "--" in key:
+        key = key.replace("--", "-")
+    return UNIT_ALIASES.get(key, key)
+
+
 FORCE_UNIT_CODES = {1: "lbf", 2: "N", 3: "klbf", 4: "kN", 5: "kgf", 6: "gf"}
 TORQUE_UNIT_CODES = {1: "lbf-in", 2: "lbf-ft", 3: "N-m", 4: "N-mm", 5: "kgf-cm", 6: "kN-m"}
 
@@ -137,16 +157,17 @@ class NetFTCalibration:
         if not (self.counts_per_force > 0 and self.counts_per_torque > 0):
             raise ValueError(f"counts per unit must be positive, got {self.counts_per_force}, "
                              f"{self.counts_per_torque}")
-        if self.force_unit.lower() not in FORCE_UNITS:
-            raise ValueError(f"unknown force unit {self.force_unit!r}; known: {sorted(FORCE_UNITS)}")
-        if self.torque_unit.lower() not in TORQUE_UNITS:
-            raise ValueError(f"unknown torque unit {self.torque_unit!r}; known: {sorted(TORQUE_UNITS)}")
+        for kind, unit, table in (("force", self.force_unit, FORCE_UNITS), ("torque", self.torque_unit, TORQUE_UNITS)):
+            if unit_key(unit) not in table:
+                spellings = sorted(k for k, v in UNIT_ALIASES.items() if v in table)
+                raise ValueError(f"unknown {kind} unit {unit!r}; known: {sorted(table)} (or a spelling of one: "
+                                 f"{spellings})")
 
     @property
     def scale(self) -> NDArray[np.float64]:
         """SI per count for Fx..Tz."""
-        f = FORCE_UNITS[self.force_unit.lower()] / self.counts_per_force
-        t = TORQUE_UNITS[self.torque_unit.lower()] / self.counts_per_torque
+        f = FORCE_UNITS[unit_key(self.force_unit)] / self.counts_per_force
+        t = TORQUE_UNITS[unit_key(self.torque_unit)] / self.counts_per_torque
         return np.array([f, f, f, t, t, t])
 
     def to_si(self, counts: NDArray[np.integer] | tuple[int, ...]) -> NDArray[np.float64]:

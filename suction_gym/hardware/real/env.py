@@ -7,9 +7,11 @@ import contextlib
 import math
 import os
 import signal
+import sys
 import threading
 import time
 import urllib.request
+import warnings
 import weakref
 from collections.abc import Callable, Mapping
 from pathlib import Path
@@ -35,7 +37,7 @@ from suction_gym.hardware.geometry import (
     rotvec_to_quat,
 )
 from suction_gym.hardware.log import CallLog, DatagramLog
-from suction_gym.hardware.real.safety import check_pose, limit_step, wrench_level
+from suction_gym.hardware.real.safety import check_pose, limit_step, streaming_lag, wrench_level
 from suction_gym.hardware.real.wrench_pipeline import WrenchPipeline
 from suction_gym.spaces import OBS_SLICES, OBSERVATION_SIZE, action_space, checked_action, observation_space
 from suction_gym.tasks import TOOL_DOWN_QUAT, Task, load_task_config, make_task
@@ -151,6 +153,9 @@ class BlockTiltRealEnv(gym.Env):
         self.dry_run = bool(rig.dry_run if dry_run is None else dry_run)
         self.safety = rig.safety
         self.episode_config = rig.episode
+        lag = streaming_lag(self.safety, self.task.control_period * self.episode_config.motion_fraction)
+        if lag is not None:
+            warnings.warn(f"{rig.name}: {lag}; large actions will lag behind the simulation's", stacklevel=2)
         root = log_dir if log_dir is not None else rig.log_dir
         self.log_folder: Path | None = None
         if root is not None:
@@ -182,27 +187,13 @@ class BlockTiltRealEnv(gym.Env):
         self._ft_faults_seen = 0  # faulty F/T records before this episode
         self.netft.on_record = self._on_ft_record
         self.shutdown_reason: str | None = None
-        self._previous_sigint: Any = None
         try:
             self.egm.start()
         except BaseException:
             self.netft.close()
             raise
-        if rig.episode.sigint_handler and threading.current_thread() is threading.main_thread():
-            self._previous_sigint = signal.getsignal(signal.SIGINT)
-            ref = weakref.ref(self)
-
-            def on_sigint(signum: int, frame: Any) -> None:
-                env = ref()
-                previous = env._previous_sigint if env is not None else None
-                if env is not None:
-                    env._shutdown("SIGINT")
-                if callable(previous):
-                    previous(signum, frame)
-                else:
-                    raise KeyboardInterrupt
-
-            signal.signal(signal.SIGINT, on_sigint)
+        if rig.episode.sigint_handler:
+            _SIGINT.add(self)
         self._atexit = _atexit_closer(weakref.ref(self))
         atexit.register(self._atexit)
 
@@ -261,7 +252,11 @@ class BlockTiltRealEnv(gym.Env):
                 status = response.status
             self._rws_log.write({"method": "POST", "url": ep.reset_url, "status": status,
                                  "elapsed": time.monotonic() - start})
-        elif ep.operator_prompt:
+        elif ep.operator_prompt and not self.dry_run:  # a dry run moves nothing: nothing to place
+            if not _stdin_is_a_terminal():
+                raise HardwareError("episode.operator_prompt is on but there is no terminal to ask the operator on "
+                                    "(stdin is not a tty): run from a terminal, or set episode.operator_prompt: false "
+                                    "and place the block by other means (episode.reset_url)")
             input("Place the block flat at its start position, then press Enter: ")
 
     # ------------------------------------------------------------------ motion and monitoring
@@ -458,8 +453,8 @@ class BlockTiltRealEnv(gym.Env):
         try:
             if not at_start or (bias and ep.approach_height > 0):
                 self._vacuum(False)
-                up = self._cmd_p + np.array([0.0, 0.0, ep.approach_height])
-                up[2] = min(up[2], self.safety.workspace_max[2])
+                up = np.clip(self._cmd_p + np.array([0.0, 0.0, ep.approach_height]), self.safety.workspace_min,
+                             self.safety.workspace_max)  # from the box's edge too: the way up stays inside
                 fault = self._move_to(up, self._cmd_q, ep.approach_speed)
                 if fault is None:
                     self._reset_scene()
@@ -652,16 +647,78 @@ class BlockTiltRealEnv(gym.Env):
         self._rws_log.write({"event": "shutdown", "reason": reason})
         self._rws_log.close()
         self._rdt_log.close()
-        if self._previous_sigint is not None and threading.current_thread() is threading.main_thread():
-            with contextlib.suppress(Exception):
-                signal.signal(signal.SIGINT, self._previous_sigint)
-            self._previous_sigint = None
+        with contextlib.suppress(Exception):
+            _SIGINT.discard(self)
         with contextlib.suppress(Exception):
             atexit.unregister(self._atexit)
 
-    def __del__(self) -> None:
-        with contextlib.suppress(Exception):
+    def __del__(self, _finalizing: Callable[[], bool] = sys.is_finalizing) -> None:
+        # at interpreter exit the atexit hook has shut the rig down already, and module globals may be gone
+        if getattr(self, "shutdown_reason", None) is not None or _finalizing():
+            return
+        try:
             self._shutdown("garbage collected")
+        except Exception:  # noqa: BLE001, S110  (nothing left to tell: the env is being collected)
+            pass
+
+
+class _SigintEnvs:
+    """One SIGINT handler for every live env: Ctrl-C shuts them all down, then does what it did before.
+
+    Installed with the first env (from the main thread), put back as it was when the last one
+    closes, whatever order they close in; a handler someone installed after it is left alone.
+    """
+
+    def __init__(self) -> None:
+        self._envs: weakref.WeakSet[BlockTiltRealEnv] = weakref.WeakSet()
+        self._previous: Any = None
+        self._installed = False
+        self._lock = threading.Lock()
+
+    def add(self, env: BlockTiltRealEnv) -> None:
+        with self._lock:
+            if not self._installed:
+                if threading.current_thread() is not threading.main_thread():
+                    return  # signal handlers live in the main thread only
+                self._previous = signal.getsignal(signal.SIGINT)
+                signal.signal(signal.SIGINT, self._on_sigint)
+                self._installed = True
+            self._envs.add(env)
+
+    def discard(self, env: BlockTiltRealEnv) -> None:
+        with self._lock:
+            self._envs.discard(env)
+            if self._installed and not len(self._envs) and threading.current_thread() is threading.main_thread():
+                if signal.getsignal(signal.SIGINT) == self._on_sigint:
+                    signal.signal(signal.SIGINT, self._previous)
+                self._installed, self._previous = False, None
+
+    def __len__(self) -> int:
+        return len(self._envs)
+
+    @property
+    def installed(self) -> bool:
+        return self._installed
+
+    def _on_sigint(self, signum: int, frame: Any) -> None:
+        previous = self._previous
+        for env in list(self._envs):
+            with contextlib.suppress(Exception):
+                env._shutdown("SIGINT")
+        if callable(previous) and previous is not signal.default_int_handler:
+            previous(signum, frame)
+        else:
+            raise KeyboardInterrupt
+
+
+_SIGINT = _SigintEnvs()
+
+
+def _stdin_is_a_terminal() -> bool:
+    try:
+        return bool(sys.stdin is not None and sys.stdin.isatty())
+    except (AttributeError, OSError, ValueError):  # a replaced or closed stdin
+        return False
 
 
 def _atexit_closer(ref: weakref.ReferenceType[BlockTiltRealEnv]) -> Callable[[], None]:

@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from suction_gym.hardware.drivers.egm_cycle import COMMAND_TOLERANCE
 from suction_gym.hardware.geometry import (
     quat_mul,
     quat_normalize,
@@ -42,8 +43,9 @@ class SafetyConfig:
     measured_margin_deg: float = 3.0  # deg a measured pose may exceed the cone by
     max_step_translation: float = 0.009  # m per env step (norm of the increment)
     max_step_rotation: float = 0.18  # rad per env step
-    max_cycle_translation: float = 0.0005  # m per EGM cycle: 0.125 m/s at 4 ms
-    max_cycle_rotation: float = 0.01  # rad per EGM cycle: 2.5 rad/s
+    # per EGM cycle: a full step streams within the 40 ms window (10 cycles; see streaming_lag)
+    max_cycle_translation: float = 0.001  # m per EGM cycle: 0.25 m/s at 4 ms
+    max_cycle_rotation: float = 0.02  # rad per EGM cycle: 5 rad/s
     force_hold: float = 25.0  # N, norm of the compensated force
     torque_hold: float = 1.0  # N m
     force_retreat: float = 40.0
@@ -83,16 +85,36 @@ def check_pose(config: SafetyConfig, position: ArrayLike, quat: ArrayLike, measu
     q = np.asarray(quat, dtype=np.float64)
     if not (np.all(np.isfinite(p)) and np.all(np.isfinite(q))):
         return "pose is not finite"
-    margin = config.measured_margin if measured else 0.0
+    margin = config.measured_margin if measured else COMMAND_TOLERANCE
     lo = np.asarray(config.workspace_min) - margin
     hi = np.asarray(config.workspace_max) + margin
     if np.any(p < lo) or np.any(p > hi):
         return f"wrist position {np.round(p, 4).tolist()} m outside the workspace box [{lo.tolist()}, {hi.tolist()}]"
-    cone = config.tilt_cone_deg + (config.measured_margin_deg if measured else 0.0)
+    cone = config.tilt_cone_deg + (config.measured_margin_deg if measured else math.degrees(COMMAND_TOLERANCE))
     tilt = math.degrees(tilt_angle(q))
     if tilt > cone:
         return f"tool tilt {tilt:.1f} deg outside the {cone:.1f} deg cone"
     return None
+
+
+def streaming_lag(config: SafetyConfig, window: float, cycle: float = 0.004) -> str | None:
+    """Why a full step cannot be streamed within ``window`` s at the per-cycle limits, or None if it can.
+
+    A step's motion is streamed over ``window`` (the control period times the motion fraction);
+    at ``max_cycle_*`` per EGM cycle the set-point then covers at most ``cycles * max_cycle_*``,
+    and a step allowed up to ``max_step_*`` arrives late, unlike in the simulation.
+    """
+    cycles = max(1, math.floor(window / cycle + 1e-9))
+    problems = []
+    if config.max_step_translation > cycles * config.max_cycle_translation + 1e-12:
+        problems.append(f"safety.max_step_translation {config.max_step_translation} m needs max_cycle_translation "
+                        f">= {config.max_step_translation / cycles:.6g} m to stream within {window * 1e3:.0f} ms "
+                        f"({cycles} cycles), it is {config.max_cycle_translation}")
+    if config.max_step_rotation > cycles * config.max_cycle_rotation + 1e-12:
+        problems.append(f"safety.max_step_rotation {config.max_step_rotation} rad needs max_cycle_rotation "
+                        f">= {config.max_step_rotation / cycles:.6g} rad to stream within {window * 1e3:.0f} ms "
+                        f"({cycles} cycles), it is {config.max_cycle_rotation}")
+    return "; ".join(problems) or None
 
 
 def limit_step(config: SafetyConfig, translation: ArrayLike, rotation: ArrayLike) -> tuple[Array, Array, bool]:

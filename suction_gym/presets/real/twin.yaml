@@ -47,8 +47,8 @@ safety:
   tilt_cone_deg: 80
   max_step_translation: 0.009
   max_step_rotation: 0.18
-  max_cycle_translation: 0.0005
-  max_cycle_rotation: 0.01
+  max_cycle_translation: 0.001     # m per 4 ms: a full step (max_step_*) streams within the 40 ms window
+  max_cycle_rotation: 0.02         # rad per 4 ms; lower both only with max_step_* (the env warns otherwise)
   force_hold: 25.0
   torque_hold: 1.0
   force_retreat: 40.0
