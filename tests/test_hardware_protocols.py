@@ -290,7 +290,10 @@ def test_egm_worker_answers_each_robot_message_and_drops_malformed(tmp_path: Pat
 def test_egm_worker_streams_a_motion_within_the_cycle_limits() -> None:
     safety = SafetyConfig(max_cycle_translation=0.0004)
     egm_from_task = Pose.identity()
-    client = EgmClient(EgmConfig(host="127.0.0.1", port=0, realtime_priority=None), safety, egm_from_task)
+    # a pause of this (normal-priority) test on a loaded machine must not read as a new EGM session, whose
+    # resync restarts the set-point from the measured pose: this test is about the per-cycle limit
+    config = EgmConfig(host="127.0.0.1", port=0, realtime_priority=None, resync_after=10.0)
+    client = EgmClient(config, safety, egm_from_task)
     client.start()
     robot = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     robot.bind(("127.0.0.1", 0))
