@@ -24,7 +24,7 @@ from suction_gym.hardware.first_contact import (
     is_placeholder,
     placeholder_keys,
 )
-from suction_gym.hardware.twin import Twin, loopback_rig_config
+from suction_gym.hardware.twin import TwinProcess, loopback_rig_config
 
 TEMPLATE = Path(__file__).resolve().parent.parent / "configs" / "real" / "irb120.yaml"
 QUICK = {"episode": {"sigint_handler": False, "egm_start_timeout": 1.0}, "netft": {"start_timeout": 0.5}}
@@ -91,7 +91,7 @@ def test_a_dry_run_switches_nothing_on_the_twin() -> None:
     """Dry run on a controller with its motors off: refused, and motors, RAPID and the vacuum are left as they were."""
     rig = loopback_rig_config("twin", {**QUICK, "dry_run": True,
                                        "twin": {"motors_on": False, "rapid_running": False, "vacuum_on": False}})
-    twin = Twin(rig).start()
+    twin = TwinProcess(rig).start()
     try:
         position = twin.robot_pose_task()[0].copy()
         env = gym.make(REAL_ENV_ID, config=twin.rig, overrides=twin.rig_overrides())

@@ -1,9 +1,10 @@
 """The README's real-rig runbook against the loopback twin: dry run, calibrate, tilt on the calibration.
 
 The steps run through the command lines as the README gives them (``--config ... --twin``),
-on a copy of the twin preset with the watchdogs relaxed to 500 ms (the twin shares the
-tests' process). They move the twin's robot in real time: slow, and realtime like the
-env's twin tests (``docs/safety.md``). The fit step is ``tests/test_cup_law_round_trip.py``.
+on a copy of the twin preset with the watchdogs relaxed to 500 ms (the twin runs in its
+own process; the env here still meets a shared machine's pauses). They move the twin's
+robot in real time: slow, and realtime like the env's twin tests (``docs/safety.md``). The fit
+step is ``tests/test_cup_law_round_trip.py``.
 """
 
 from __future__ import annotations
@@ -19,7 +20,7 @@ from suction_gym.calibration import calibration_for_task, load_calibration
 from suction_gym.cli import calibrate
 from suction_gym.hardware.config import load_rig_config, rig_to_dict
 
-pytestmark = [pytest.mark.slow, pytest.mark.realtime]
+pytestmark = [pytest.mark.slow, pytest.mark.realtime, pytest.mark.usefixtures("realtime_scheduling")]
 
 RELAXED = {"safety": {"egm_timeout": 0.5, "ft_timeout": 0.5}, "episode": {"sigint_handler": False}}
 GENTLE_PLAN = {"pz_range": [-0.0125, -0.0095], "lateral_max": 0.001, "max_bend_deg": 8.0, "max_twist": 0.005}

@@ -126,10 +126,10 @@ def _real(args: argparse.Namespace) -> int:
     overrides: dict[str, Any] = {"max_episode_steps": 10**9, "episode": {"sigint_handler": True}}
     twin = None
     if args.twin:
-        from suction_gym.hardware.twin import Twin, loopback_rig_config
+        from suction_gym.hardware.twin import TwinProcess, loopback_rig_config
 
         rig = loopback_rig_config(args.config, merge(twin_fixture_overrides(), overrides))
-        twin = Twin(rig).start()
+        twin = TwinProcess(rig).start()  # its own process, as a rig's controller is its own computer
         overrides = merge(overrides, twin.rig_overrides())
     else:
         rig = load_rig_config(args.config, overrides)
