@@ -344,3 +344,43 @@ def test_a_commanded_pose_on_the_box_edge_passes_within_round_off_only() -> None
         assert p[0] > edge[0] and p[2] > edge[2]
         assert limits.ok(p, down) is inside
         assert (check_pose(safety, p, down) is None) is inside
+
+
+def test_a_motion_cancelled_by_a_resync_after_an_egm_gap_is_reported() -> None:
+    """A gap longer than resync_after restarts the set-point from the measured pose: the motion is lost, and said."""
+    safety = SafetyConfig()
+    config = EgmConfig(host="127.0.0.1", port=0, realtime_priority=None, resync_after=0.05)
+    client = EgmClient(config, safety, Pose.identity())
+    client.start()
+    robot = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    robot.bind(("127.0.0.1", 0))
+    robot.settimeout(0.5)
+    p0, q0 = np.array([0.02, 0.0, 0.11]), np.array([0.0, 1.0, 0.0, 0.0])
+    seq = 0
+
+    def exchange(n: int) -> np.ndarray:
+        nonlocal seq
+        reply = None
+        for _ in range(n):
+            seq += 1
+            robot.sendto(encode_robot(seq, seq, p0, q0, p0, q0, 1, 3, 2), client.address)
+            reply = decode_sensor(robot.recvfrom(4096)[0])
+            time.sleep(0.004)
+        assert reply is not None
+        return reply.position
+
+    try:
+        exchange(3)
+        done = client.move(p0, q0, p0 + [0.002, 0.0, 0.0], q0, duration=0.01)
+        exchange(15)  # arrives: not lost
+        assert client.status().lost_motion != done and client.status().lost_motions == 0
+        lost = client.move(p0 + [0.002, 0.0, 0.0], q0, p0 + [0.004, 0.0, 0.0], q0, duration=0.2)
+        exchange(3)  # under way
+        time.sleep(0.15)  # the controller falls silent longer than resync_after
+        position = exchange(5)
+        status = client.status()
+        assert status.lost_motion == lost and status.lost_motions == 1 and status.resyncs == 1
+        np.testing.assert_allclose(position, p0, atol=1e-12)  # restarted from the measured pose, stayed there
+    finally:
+        client.stop()
+        robot.close()

@@ -15,7 +15,10 @@ limits the set-point's change per cycle, checks it against the workspace box and
 tilt cone, answers, and checks the measured pose. It holds the last set-point (the
 robot stops) when: the env asks it to, the env's heartbeat stops, a safety check
 fails (the fault latches until cleared), motors are off or EGM is not running (then
-it follows the measured pose so that a restart does not jump), or in dry-run mode.
+it follows the measured pose so that a restart does not jump), or in dry-run mode. After
+a silence longer than ``resync_after`` the set-point restarts from the measured pose and
+the motion under way is cancelled; its id is reported (``lost_motion``) so that the env
+knows the robot is not where it commanded.
 Every datagram in and out goes to the worker's replay log.
 """
 
@@ -255,7 +258,8 @@ class _St:
     RX_COUNT, TX_COUNT, MALFORMED, MISSED, LATE = 29, 30, 31, 32, 33
     FAULT, PROC, PROC_MAX, MOTION_ID, PROGRESS, INITIALIZED = 34, 35, 36, 37, 38, 39
     T_FIRST, LIMITED, RESYNCS, CLEAR_ID, T_ALIVE, HAS_PLANNED, FT_STATUS, FOREIGN = 40, 41, 42, 43, 44, 45, 46, 47
-    SIZE = 48
+    LOST_MOTION, LOST_MOTIONS = 48, 49
+    SIZE = 50
 
 
 #: worker fault codes
@@ -341,8 +345,9 @@ def _worker_loop(config: EgmConfig, safety: CycleLimits, task_from_egm: Pose, so
     clear_applied = 0.0
     motion_applied = 0.0  # motion id being executed
     motion_cancelled = True
+    motion_done = True  # the motion applied has arrived (its last set-point went out)
     out_seq = 0
-    rx = tx = malformed = missed = late = limited = resyncs = 0
+    rx = tx = malformed = missed = late = limited = resyncs = lost_motions = 0
     proc_max = 0.0
     last_alive_check = time.monotonic()
     last_cmd = _seq_read(cmd_block)
@@ -433,6 +438,12 @@ def _worker_loop(config: EgmConfig, safety: CycleLimits, task_from_egm: Pose, so
         if resync:
             if initialized and running:
                 resyncs += 1
+            # a motion that a resync cancels (one under way, or commanded during the gap) never arrives:
+            # say which, so that the env knows its commanded pose is not the robot's
+            if initialized and cmd[C.MODE] == 1.0 and cmd[C.MOTION_ID] > 0 and (
+                    cmd[C.MOTION_ID] != motion_applied or not (motion_cancelled or motion_done)):
+                lost_motions += 1
+                st[_St.LOST_MOTION + o], st[_St.LOST_MOTIONS + o] = cmd[C.MOTION_ID], lost_motions
             cmd_p, cmd_q = fb_p, fb_q
             initialized = True
             motion_cancelled = True
@@ -440,7 +451,7 @@ def _worker_loop(config: EgmConfig, safety: CycleLimits, task_from_egm: Pose, so
         last_rx = now
         if cmd[C.MOTION_ID] != motion_applied:
             motion_applied = cmd[C.MOTION_ID]
-            motion_cancelled = False
+            motion_cancelled = motion_done = False
         # what must hold at all times, also while the env's main thread is elsewhere (the agent thinking, or hung)
         watch = int(cmd[C.WATCH])
         if running and not fault and watch:
@@ -470,6 +481,7 @@ def _worker_loop(config: EgmConfig, safety: CycleLimits, task_from_egm: Pose, so
                 limited += was_limited
                 if limits.ok(*task_pose(next_p, next_q)):
                     cmd_p, cmd_q = next_p, next_q
+                    motion_done = progress >= 1.0 and not was_limited
                 else:
                     fault = 1
         # every pose that goes out passes the limits, whatever produced it: a resync holds where the robot
@@ -561,6 +573,8 @@ class EgmStatus:
     cleared: int  # the last fault clear the worker applied (see :meth:`EgmClient.clear_fault`)
     ft_status: int  # the F/T status word behind an ``ft_status`` fault
     foreign: int  # datagrams from anyone but the controller, dropped
+    lost_motion: int  # id of the last motion a resync after an EGM gap cancelled (0: none)
+    lost_motions: int  # how many motions were so cancelled
 
     @property
     def running(self) -> bool:
@@ -570,7 +584,7 @@ class EgmStatus:
     def counters(self) -> dict[str, int]:
         return {"received": self.received, "sent": self.sent, "malformed": self.malformed, "missed": self.missed,
                 "late": self.late, "rate_limited": self.rate_limited, "resyncs": self.resyncs,
-                "foreign": self.foreign}
+                "foreign": self.foreign, "lost_motions": self.lost_motions}
 
 
 _CONTEXT: Any = None
@@ -769,7 +783,8 @@ class EgmClient:
             proc_time=v[_St.PROC], max_proc_time=v[_St.PROC_MAX], motion_id=int(v[_St.MOTION_ID]),
             progress=v[_St.PROGRESS], initialized=bool(v[_St.INITIALIZED]),
             worker_age=now - v[_St.T_ALIVE] if v[_St.T_ALIVE] else math.inf, cleared=int(v[_St.CLEAR_ID]),
-            ft_status=int(v[_St.FT_STATUS]), foreign=int(v[_St.FOREIGN]),
+            ft_status=int(v[_St.FT_STATUS]), foreign=int(v[_St.FOREIGN]), lost_motion=int(v[_St.LOST_MOTION]),
+            lost_motions=int(v[_St.LOST_MOTIONS]),
         )
 
     def wait(self, predicate: Any, timeout: float, poll: float = 0.002) -> EgmStatus | None:

@@ -505,6 +505,7 @@ class BlockTiltRealEnv(gym.Env):
         period = self.task.control_period
         twist = action * self.task.action_scale
         dp, dr, clamped = limit_step(self.safety, twist[:3], twist[3:])
+        motion_lost = False
         goal_p = self._cmd_p + dp
         goal_q = quat_normalize(quat_mul(rotvec_to_quat(dr), self._cmd_q))
         reason = check_pose(self.safety, goal_p, goal_q)
@@ -515,9 +516,16 @@ class BlockTiltRealEnv(gym.Env):
             if fault is not None:
                 fault = self._on_fault(fault)
             else:
-                self.egm.move(self._cmd_p, self._cmd_q, goal_p, goal_q, period * self.episode_config.motion_fraction)
+                motion = self.egm.move(self._cmd_p, self._cmd_q, goal_p, goal_q,
+                                       period * self.episode_config.motion_fraction)
                 self._cmd_p, self._cmd_q = goal_p, goal_q
                 fault = self._monitor(t0 + period)
+                st = self.egm.status()
+                if fault is None and st.lost_motion == motion:
+                    # an EGM gap longer than resync_after cancelled it: the robot stayed where the worker
+                    # restarted from; the next step goes on from there, not from the goal never reached
+                    self._cmd_p, self._cmd_q = st.commanded_position, st.commanded_quat
+                    motion_lost = True
         self._step_count += 1
         obs = self._observe()
         self._estimate = self._estimate_angle(obs)
@@ -526,7 +534,7 @@ class BlockTiltRealEnv(gym.Env):
         truncated = self._step_count >= self.max_episode_steps and not terminated
         if terminated or truncated:
             self._needs_reset = True
-        info = self._info(obs, fault, clamped)
+        info = self._info(obs, fault, clamped, motion_lost)
         reward, terms = self._reward(obs, info)
         info["reward_terms"] = terms
         info["step_time"] = time.monotonic() - t0
@@ -569,7 +577,8 @@ class BlockTiltRealEnv(gym.Env):
         torque = -w[3:] - np.cross(lever, force)
         return np.concatenate([force, torque])
 
-    def _info(self, obs: NDArray[np.float64], fault: str | None, clamped: bool) -> dict[str, Any]:
+    def _info(self, obs: NDArray[np.float64], fault: str | None, clamped: bool,
+              motion_lost: bool = False) -> dict[str, Any]:
         angle = self._estimate if self._estimate is not None else math.nan
         reference_done = self._step_count >= len(self.task.reference_angles)
         success = (reference_done and fault is None and self._estimate is not None
@@ -594,6 +603,7 @@ class BlockTiltRealEnv(gym.Env):
             "commanded_position": self._cmd_p.copy(),
             "commanded_quat": self._cmd_q.copy(),
             "step_clamped": clamped,
+            "motion_lost": motion_lost,
             "dry_run": self.dry_run,
             "egm": st.counters() | {"max_proc_time": st.max_proc_time},
             "netft": self.netft.stats.as_dict(),
