@@ -33,7 +33,7 @@ from suction_gym.cli import USAGE_EXIT, calibrate
 from suction_gym.config import ConfigError, merge
 from suction_gym.hardware import REAL_ENV_ID
 from suction_gym.hardware.config import load_rig_config, rig_to_dict
-from suction_gym.hardware.twin import Twin, loopback_rig_config
+from suction_gym.hardware.twin import TwinProcess, loopback_rig_config
 
 SEAL_SIGNAL = "Local/DRV_1/DI_VACUUM_OK"
 RIG = {"safety": {"egm_timeout": 0.5, "ft_timeout": 0.5},
@@ -45,12 +45,12 @@ PROCEDURE = RealRigProcedure(seal_signal=SEAL_SIGNAL, engage_tries=5)
 
 @pytest.fixture()
 def twin():
-    twin = Twin(loopback_rig_config("twin", merge(twin_fixture_overrides(), RIG))).start()
+    twin = TwinProcess(loopback_rig_config("twin", merge(twin_fixture_overrides(), RIG))).start()
     yield twin
     twin.stop()
 
 
-def _env(twin: Twin) -> gym.Env:
+def _env(twin: TwinProcess) -> gym.Env:
     return gym.make(REAL_ENV_ID, config=twin.rig, overrides=twin.rig_overrides())
 
 
@@ -105,10 +105,11 @@ def test_the_command_refuses_a_dry_run_rig_and_an_unconfirmed_run(capsys: pytest
 
 
 # ---------------------------------------------------------------------- against the twin
-# Real-time runs of the env against the twin: under load the env's motions can be lost (docs/safety.md, known
-# failure; the calibration's pose check then discards and stops), so they carry the realtime marker.
+# Real-time runs of the env against the twin (in its own process), with the realtime marker and scheduling
+# of the env's twin tests (docs/safety.md).
 @pytest.mark.realtime
-def test_calibration_through_the_hardware_stack_and_a_resume(twin: Twin, tmp_path: Path) -> None:
+@pytest.mark.usefixtures("realtime_scheduling")
+def test_calibration_through_the_hardware_stack_and_a_resume(twin: TwinProcess, tmp_path: Path) -> None:
     """3 samples through the real env; stopped after the first attempt, the same run resumes without a loss."""
     out = tmp_path / "twin.npz"
     dry = gym.make(REAL_ENV_ID, config=twin.rig, overrides=twin.rig_overrides(), dry_run=True)
@@ -147,12 +148,13 @@ def test_calibration_through_the_hardware_stack_and_a_resume(twin: Twin, tmp_pat
 
 @pytest.mark.slow
 @pytest.mark.realtime
+@pytest.mark.usefixtures("realtime_scheduling")
 @pytest.mark.parametrize(("fault", "value", "caught"), [
     ("seal_loss", True, "seal"),
     ("cup_slip", (0.002, 0.0, 0.0), "slip"),
     ("ft_drift", (3.0, 0.0, 0.0, 0.0, 0.0, 0.0), "slip"),
 ])
-def test_calibration_faults_are_caught_and_their_samples_never_written(twin: Twin, tmp_path: Path, fault: str,
+def test_calibration_faults_are_caught_and_their_samples_never_written(twin: TwinProcess, tmp_path: Path, fault: str,
                                                                        value: object, caught: str) -> None:
     """A seal loss, a slip of the cup and a sensor drift during attempt 1: caught, that sample discarded."""
     out = tmp_path / f"{fault}.npz"

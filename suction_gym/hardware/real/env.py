@@ -378,6 +378,9 @@ class BlockTiltRealEnv(gym.Env):
             time.sleep(self.episode_config.poll_interval)
         self.egm.hold()
 
+    #: times a reset motion that an EGM gap cancelled is sent again before the reset fails
+    RESET_MOTION_RETRIES = 2
+
     def _move_to(self, position: NDArray[np.float64], quat: NDArray[np.float64], speed: float,
                  angular_speed: float = 0.5) -> str | None:
         """A reset motion from the commanded pose at limited speed; returns a fault or None."""
@@ -385,12 +388,20 @@ class BlockTiltRealEnv(gym.Env):
         if reason is not None:
             fault = f"workspace: {reason}"
             return self._on_fault(fault)
-        distance = float(np.linalg.norm(position - self._cmd_p))
-        angle = quat_angle(quat, self._cmd_q)
-        duration = max(distance / speed, angle / angular_speed, 0.02)
-        self.egm.move(self._cmd_p, self._cmd_q, position, quat, duration)
-        self._cmd_p, self._cmd_q = np.asarray(position, dtype=np.float64).copy(), quat_normalize(quat)
-        return self._monitor(time.monotonic() + duration + 0.05)
+        for _ in range(1 + self.RESET_MOTION_RETRIES):
+            distance = float(np.linalg.norm(position - self._cmd_p))
+            angle = quat_angle(quat, self._cmd_q)
+            duration = max(distance / speed, angle / angular_speed, 0.02)
+            motion = self.egm.move(self._cmd_p, self._cmd_q, position, quat, duration)
+            self._cmd_p, self._cmd_q = np.asarray(position, dtype=np.float64).copy(), quat_normalize(quat)
+            fault = self._monitor(time.monotonic() + duration + 0.05)
+            st = self.egm.status()
+            if fault is not None or st.lost_motion != motion:
+                return fault
+            # an EGM gap cancelled it (the worker restarted from the measured pose): go again from there
+            self._cmd_p, self._cmd_q = st.commanded_position, st.commanded_quat
+        return self._on_fault(f"egm_motion_lost: a reset motion was cancelled by EGM gaps "
+                              f"{1 + self.RESET_MOTION_RETRIES} times")
 
     def _settle(self, duration: float) -> str | None:
         self.egm.hold()
