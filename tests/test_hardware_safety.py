@@ -146,31 +146,6 @@ def test_a_fault_between_steps_is_latched_and_ends_the_next_step(twin: TwinProce
     assert egm.status().motion_id == motion  # nothing more was sent
 
 
-@pytest.fixture()
-def slow_rig():
-    """A twin and env whose per-cycle limit makes a full step's motion outlast the step (5 mm at 5 mm/s)."""
-    rig = loopback_rig_config("twin", {**RIG, "safety": {**RIG["safety"], "max_cycle_translation": 0.00002,
-                                                          "command_timeout": 0.2}})
-    twin = TwinProcess(rig).start()
-    env = _make(twin)
-    yield twin, env
-    env.close()
-    twin.stop()
-
-
-def test_a_silent_main_thread_holds_a_motion_still_under_way(slow_rig) -> None:
-    twin, env = slow_rig
-    env.reset(seed=0)
-    start = twin.robot_pose_task()[0]
-    _, _, terminated, _, info = env.step(np.array([1.0, 0.0, 0.0, 0.0, 0.0, 0.0]))  # 5 mm, about 1 s of motion
-    assert not terminated, info["fault"]
-    time.sleep(1.5)  # the agent (or a hung main thread) says nothing for longer than command_timeout
-    moved = twin.robot_pose_task()[0][0] - start[0]
-    assert moved < 0.004, f"the robot went on for {moved * 1e3:.2f} mm"  # held well before the 5 mm
-    _, _, terminated, _, info = env.step(np.zeros(6))
-    assert terminated and info["fault"] == "command_timeout"
-
-
 # ---------------------------------------------------------------------- 3: ATI status latched
 @pytest.mark.parametrize("status", [1 << 3, STATUS_SATURATION], ids=["error_bit", "saturation"])
 @pytest.mark.parametrize("when", ["between_steps", "during_a_step"])

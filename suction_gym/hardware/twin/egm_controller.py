@@ -102,7 +102,7 @@ class EgmController:
                 motors = egm_pb.MOTORS_ON if robot.motors_on else egm_pb.MOTORS_OFF
                 mci = egm_pb.MCI_RUNNING if robot.running else egm_pb.MCI_STOPPED
                 data = encode_robot(seqno, tm, fb.position, fb.quat, planned.position, planned.quat, motors, mci,
-                                    egm_pb.RAPID_RUNNING, convergence=bool(np.allclose(robot_p, target_p, atol=1e-4)))
+                                    egm_pb.RAPID_RUNNING, convergence=bool(np.abs(robot_p - target_p).max() <= 1e-4))
                 sent = time.time()
                 if faults.egm_foreign:
                     higher = fb.position + np.array([0.0, 0.0, 0.03])

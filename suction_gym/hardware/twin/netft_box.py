@@ -34,6 +34,8 @@ from suction_gym.hardware.twin.faults import FaultyLink, TwinFaults
 from suction_gym.hardware.twin.http import HttpRequest, HttpResponse
 from suction_gym.hardware.twin.robot import TwinRobot
 
+_INT32_MIN, _INT32_MAX = -2**31, 2**31 - 1
+
 
 class NetFTBox:
     """The box (see the module docstring).
@@ -52,11 +54,17 @@ class NetFTBox:
                  port: int, log: DatagramLog, rng: np.random.Generator) -> None:
         self.robot, self.faults, self.config = robot, faults, config
         self._sensor_R, self._sensor_p = sensor_in_tool.rotation, sensor_in_tool.position
+        # the tool-frame wrench to the sensor frame in one product: f_s = R^T f, t_s = R^T (t - p x f)
+        rt = self._sensor_R.T
+        px = np.array([[0.0, -self._sensor_p[2], self._sensor_p[1]], [self._sensor_p[2], 0.0, -self._sensor_p[0]],
+                       [-self._sensor_p[1], self._sensor_p[0], 0.0]])
+        self._sensor_from_tool = np.block([[rt, np.zeros((3, 3))], [-rt @ px, rt]])
         self._offset = np.asarray(config.sensor_offset, dtype=np.float64)
         self._noise_std = robot.noise_std()
         self.rng = rng
         self.calibration = NetFTCalibration(config.counts_per_force, config.counts_per_torque, config.force_unit,
                                             config.torque_unit)
+        self._scale = self.calibration.scale  # SI per count, fixed for the box
         self.log = log
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind((host, int(port)))
@@ -82,15 +90,16 @@ class NetFTBox:
 
     def sensor_wrench(self) -> np.ndarray:
         """The box's reading now (sensor frame, SI): raw wrench, offset and noise, before its bias."""
-        tool = self.robot.tool_wrench() + np.asarray(self.faults.wrench_offset, dtype=np.float64)
-        drift = self.faults.ft_drift
+        tool = self.robot.tool_wrench()
+        faults = self.faults.current
+        if any(faults.wrench_offset):
+            tool = tool + np.asarray(faults.wrench_offset, dtype=np.float64)
+        drift = faults.ft_drift
         if drift != self._drift[0]:  # a new drift rate: it grows from now
             self._drift = (drift, time.monotonic())
         if any(drift):
             tool = tool + np.asarray(drift, dtype=np.float64) * (time.monotonic() - self._drift[1])
-        force = self._sensor_R.T @ tool[:3]
-        torque = self._sensor_R.T @ (tool[3:] - np.cross(self._sensor_p, tool[:3]))
-        return np.concatenate([force, torque]) + self._offset + self.rng.normal(0.0, 1.0, 6) * self._noise_std
+        return self._sensor_from_tool @ tool + self._offset + self.rng.normal(0.0, 1.0, 6) * self._noise_std
 
     def xml(self) -> str:
         """The box's ``netftapi2.xml``: serial, calibration, units, rate."""
@@ -108,11 +117,12 @@ class NetFTBox:
         return HttpResponse(404, b"not found", "text/plain")
 
     def _record(self, status: int) -> bytes:
-        counts = np.asarray(self.calibration.to_counts(self.sensor_wrench()), dtype=np.int64) - self._bias_counts
-        counts = np.clip(counts, -2**31, 2**31 - 1)
+        # np.clip's Python-level checks cost more than the rest of a record: the ufuncs instead (1 kHz)
+        raw = np.minimum(np.maximum(np.rint(self.sensor_wrench() / self._scale), _INT32_MIN), _INT32_MAX)
+        counts = np.minimum(np.maximum(raw.astype(np.int64) - self._bias_counts, _INT32_MIN), _INT32_MAX)
         self._rdt_sequence = (self._rdt_sequence + 1) & 0xFFFFFFFF
         return RdtRecord(self._rdt_sequence, self._ft_sequence & 0xFFFFFFFF, int(status),
-                         tuple(int(c) for c in counts)).pack()  # type: ignore[arg-type]
+                         tuple(counts.tolist())).pack()  # type: ignore[arg-type]
 
     def run(self, stop: threading.Event) -> None:
         """Stream and answer requests until ``stop``."""
