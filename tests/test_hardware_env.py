@@ -99,7 +99,9 @@ def test_reset_observes_what_the_twin_simulates(twin: TwinProcess, fresh: gym.En
     true = twin.true_wrench()
     assert true[2] < -1.0  # pressing: the cup pushes the tool back (Fz < 0, tool z into the block)
     np.testing.assert_allclose(obs[7:10], true[:3], atol=0.05 + 0.02 * np.abs(true[:3]).max())
-    np.testing.assert_allclose(obs[10:13], true[3:], atol=0.003)
+    # the box's software bias is one record (the twin's torque noise: 1.5 N mm per axis) and the reading a mean
+    # of 10: their difference has a 1.6 N mm spread per axis, so 5 N mm is a bound at about 3 sigma
+    np.testing.assert_allclose(obs[10:13], true[3:], atol=0.005)
     assert info["object_angle"] != info["object_angle"]  # no estimator: NaN
 
 
