@@ -21,7 +21,7 @@ from agents.qp.kinematics import BlockTiltKinematics
 from agents.registry import make_agent
 from suction_gym.config import ConfigError
 from suction_gym.mechanics.contact import octagon_directions
-from suction_gym.mechanics.rotations import rotvec_to_matrix
+from suction_gym.mechanics.rotations import quat_to_matrix, rotvec_to_matrix
 from suction_gym.spaces import OBS_SLICES
 from suction_gym.tasks import load_task_config, make_task
 
@@ -107,15 +107,15 @@ def test_open_loop_ignores_the_observation_and_replays_its_plan(open_loop) -> No
     obs, _ = env.reset(seed=0)
     agent.reset(env)
     rng = np.random.default_rng(0)
-    actions = [agent.act(obs)]
+    actions = [agent.act(obs)]  # replay "absolute": the wrist pose read at the first step is where it starts
     for _ in range(9):
         actions.append(agent.act(rng.normal(size=obs.shape)))  # garbage in: the same plan out
     agent.reset(env)
-    again = [agent.act(np.zeros_like(obs)) for _ in range(10)]
+    again = [agent.act(obs)] + [agent.act(np.zeros_like(obs)) for _ in range(9)]
     np.testing.assert_array_equal(np.array(actions), np.array(again))
-    # integrate the actions as the environment applies them: the planned poses are reached
-    position = np.asarray(task.initial_wrist_position, dtype=np.float64)
-    rotation = rotvec_to_matrix(np.zeros(3)) @ np.diag([1.0, -1.0, -1.0])
+    # integrate the actions as the environment applies them from the sealed start: the planned poses are reached
+    position = np.asarray(obs[OBS_SLICES["wrist_pos"]], dtype=np.float64)
+    rotation = quat_to_matrix(obs[OBS_SLICES["wrist_quat"]])
     scale = np.asarray(task.action_scale)
     for action in again:
         twist = np.asarray(action, dtype=np.float64) * scale
@@ -136,6 +136,28 @@ def test_registry_builds_the_baselines() -> None:
     agent = make_agent("qp_point_finger")
     assert isinstance(agent, QPAgent) and agent.config.effector == "point_finger"
     assert make_agent("qp_keep_orientation").config.controller.rotation_weight >= 10.0
+
+
+def test_open_loop_under_the_papers_calibration_error_fails_where_the_closed_loop_holds() -> None:
+    """The paper's +1 mm (our table 1 mm below the belief): replayed as planned in the believed frame, the
+    relaxed cup delivers too little push and the pivot edge slides at once; replayed as increments from the
+    sealed start (``replay: relative``), the approach absorbs the error and it does not."""
+    outcomes = {}
+    for replay in ("absolute", "relative"):
+        env = gym.make(ENV_ID, task="light", perturbation={"table_z_offset": -0.001})
+        agent = OpenLoopAgent(replay=replay)
+        obs, info = env.reset(seed=0)
+        agent.reset(env)
+        for _ in range(10):
+            obs, _, terminated, _, info = env.step(agent.act(obs))
+            if terminated:
+                break
+        outcomes[replay] = (info["failure"], info["max_edge_slip"])
+        env.close()
+    assert outcomes["absolute"][0] == "edge_slipped", outcomes
+    assert outcomes["relative"][0] is None and outcomes["relative"][1] < 0.002, outcomes
+    with pytest.raises(ConfigError, match="replay"):
+        OpenLoopAgent(replay="sideways")
 
 
 @pytest.mark.slow

@@ -26,7 +26,16 @@ cup's displacement, ``X_k = X(W_k)`` (Sec. 4, its inverse query), and the wrist 
 follows: contact frame at the planned angle, then X, then the tool offset. The agent
 then replays those poses open loop: each action is the twist increment from its own
 commanded pose (not the observed one) to the next planned pose, clipped to the
-per-step bounds; the observation is ignored.
+per-step bounds; the observation is ignored after the first step.
+
+``replay`` says where the commanded pose starts. ``"absolute"`` (the paper's: a
+position-controlled robot executing the planned trajectory in its own, believed, frame)
+starts it at the wrist pose the robot reads at the first step, after the approach and
+seal: the plan's poses are then reached as planned in the believed frame, and a table
+that is not where the robot believes it leaves the cup stretched or pressed by the
+error from the first step on. ``"relative"`` starts it at the nominal start pose, so
+the plan's increments are replayed from wherever the seal happened; the approach then
+absorbs a table error before the first increment.
 """
 
 from __future__ import annotations
@@ -49,6 +58,7 @@ from suction_gym.calibration.dataset import CalibrationDataset
 from suction_gym.config import ConfigError, from_dict, is_yaml_path, load_yaml, merge
 from suction_gym.mechanics.contact import octagon_directions
 from suction_gym.mechanics.rotations import quat_to_matrix, rotvec_to_matrix
+from suction_gym.spaces import OBS_SLICES
 from suction_gym.tasks import Task
 
 Array = NDArray[np.float64]
@@ -77,6 +87,9 @@ class OpenLoopConfig:
         wrench_quantile: the cup wrench stays within the calibration data's
             ``[q, 1 - q]`` quantiles per axis (None: no range).
         solver: the cvxpy solver.
+        replay: ``"absolute"`` (the planned poses in the believed frame, from the wrist pose
+            read at the first step; the paper's) or ``"relative"`` (the plan's increments from
+            wherever the seal happened); see the module docstring.
     """
 
     qp_config: str | None = None
@@ -92,8 +105,11 @@ class OpenLoopConfig:
     fixed_torsion: bool = True
     wrench_quantile: float | None = 0.02
     solver: str = "CLARABEL"
+    replay: str = "absolute"
 
     def __post_init__(self) -> None:
+        if self.replay not in ("absolute", "relative"):
+            raise ConfigError(f"open loop replay must be 'absolute' or 'relative', got {self.replay!r}")
         if self.max_push_force <= 0.0:
             raise ConfigError(f"open loop max_push_force must be positive, got {self.max_push_force}")
         if min(self.smoothness_weight, self.force_weight) < 0.0:
@@ -335,10 +351,17 @@ class OpenLoopAgent:
         self._rotation = quat_to_matrix(task.initial_wrist_quat)
         self.info = {"planning_time": self.plan.planning_time}
 
+    def _start_from(self, obs: NDArray[np.floating]) -> None:
+        """``replay: absolute``: the commanded pose starts where the robot reads its wrist after sealing."""
+        self._position = np.asarray(obs[OBS_SLICES["wrist_pos"]], dtype=np.float64).copy()
+        self._rotation = quat_to_matrix(np.asarray(obs[OBS_SLICES["wrist_quat"]], dtype=np.float64))
+
     def act(self, obs: NDArray[np.floating]) -> NDArray[np.float32]:
-        """The twist increment from the commanded pose to the next planned pose; ``obs`` is not used."""
+        """The twist increment from the commanded pose to the next planned pose (``obs`` read at step 0 only)."""
         assert self.task is not None and self.plan is not None, "call reset(env) before act()"
         plan = self.plan
+        if self._step == 0 and self.config.replay == "absolute":
+            self._start_from(obs)
         k = min(self._step, len(plan.angles) - 1)
         twist = wrist_twist(self._position, self._rotation, plan.wrist_positions[k], plan.wrist_rotations[k])
         scale = np.asarray(self.task.action_scale)
