@@ -90,6 +90,49 @@ def _open_loop_pressing_less() -> Any:
 OPEN_LOOP_LIGHT_WEIGHT = 0.3
 
 
+def open_loop_trace(table_z_offset: float, replay: str = "absolute", force_weight: float = 0.1,
+                    terminate: bool = False, seed: int = 0) -> list[dict[str, float]]:
+    """The open loop's episode on the light block under a table error, step by step (what its failure looks like).
+
+    With ``terminate`` False the env's failure limits (edge slip, lift, fall) are lifted so
+    that the run shows what the physics does after the failure point. Each row: step,
+    true and planned angle (deg), edge slip and lift (mm), the cup's delivered and planned
+    push Fz (N) and the table's normal force on each end of the pivot edge (N).
+    """
+    import dataclasses
+
+    import gymnasium as gym
+
+    from agents.baselines.open_loop import OpenLoopAgent
+    from suction_gym.tasks import load_task_config
+
+    task = load_task_config("light")
+    if not terminate:
+        task = dataclasses.replace(task, failure=dataclasses.replace(
+            task.failure, edge_slip=1.0, lift_height=1.0, fall_angle_margin_deg=170.0, off_axis_deg=170.0))
+    env = gym.make("suction_gym/BlockTilt-v0", task=task, perturbation={"table_z_offset": table_z_offset})
+    agent = OpenLoopAgent(replay=replay, force_weight=force_weight)
+    rows = []
+    try:
+        obs, info = env.reset(seed=seed)
+        agent.reset(env)
+        done = False
+        while not done:
+            obs, _, terminated, truncated, info = env.step(agent.act(obs))
+            done = terminated or truncated
+            ends = info["edge_normal_forces"]
+            rows.append({"step": len(rows), "angle_deg": math.degrees(info["object_angle"]),
+                         "planned_angle_deg": math.degrees(agent.info["planned_angle"]),
+                         "edge_slip_mm": 1e3 * info["edge_slip"], "edge_lift_mm": 1e3 * info["edge_lift"],
+                         "push_n": float(info["contact_wrench"][2]),
+                         "planned_push_n": float(agent.info["planned_forces"][8]),
+                         "edge_normal_1_n": float(ends[0]), "edge_normal_2_n": float(ends[1]),
+                         "failure": info["failure"] or ""})
+    finally:
+        env.close()
+    return rows
+
+
 def point_finger_analysis(offset: float, target_angle_deg: float = 60.0) -> dict[str, Any]:
     """What the mechanics says of a point-finger tilt at ``offset``: physically and within the QP's margins."""
     from agents.baselines.point_finger_mechanics import PointFingerMechanics
