@@ -10,6 +10,7 @@ import pytest
 
 from agents.experiments import rl_study
 from agents.experiments.cli import study_rl
+from suction_gym.evaluation import provenance
 
 #: A two-seed micro-study on the scripted base: seconds, every code path of the full one.
 MICRO = {"base": "scripted", "seeds": [0, 1], "residual_steps": 60, "scratch_steps": 60, "eval_every": 30,
@@ -46,7 +47,7 @@ def test_a_micro_study_twice_gives_identical_json_and_regenerates_from_its_raw_r
     assert raw["curve"][0]["episodes"] == base["episodes"]  # the untrained residual is the base agent
 
     manifest = json.loads((tmp_path / "a/rl_study_raw/manifest.json").read_text())
-    commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=rl_study.REPO_ROOT, capture_output=True,
+    commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=provenance.REPO_ROOT, capture_output=True,
                             text=True).stdout.strip()
     assert manifest["provenance"]["commit"] == commit
     methods = rl_study.DEFAULT_METHODS
@@ -67,7 +68,7 @@ def test_a_micro_study_twice_gives_identical_json_and_regenerates_from_its_raw_r
 
 
 def test_the_study_refuses_a_dirty_tree_unless_allowed(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setattr(rl_study, "_git", lambda *args: "abc\n" if args[0] == "rev-parse" else " M agents/x.py\n"
+    monkeypatch.setattr(provenance, "_git", lambda *args: "abc\n" if args[0] == "rev-parse" else " M agents/x.py\n"
                         if args[0] == "status" else "diff --git a/agents/x.py\n")
     with pytest.raises(rl_study.DirtyTreeError, match="agents/x.py"):
         rl_study.provenance()

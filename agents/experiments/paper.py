@@ -27,7 +27,9 @@ import suction_gym  # noqa: F401  (registers the environments)
 from agents.registry import make_agent
 from suction_gym.evaluation import markdown_table, run_episodes, strip_traces, summarise_episodes
 from suction_gym.evaluation.parallel import run_tasks
+from suction_gym.evaluation.provenance import run_record
 from suction_gym.evaluation.summary import format_failures
+from suction_gym.tasks import load_task_config
 
 ENV_ID = "suction_gym/BlockTilt-v0"
 
@@ -454,8 +456,13 @@ def run_paper_suite(agent_name: str, out: Path, episodes: int = 10, seed: int = 
     scenarios, comparison_rows = select_scenarios(only, baselines, target_angle_deg)
     if not scenarios and not comparison_rows:
         raise ValueError(f"no scenario of the paper suite matches {only.pattern if only else None!r}")
-    if scenarios:
-        _agent(agent_name, model, None)  # a bad agent or model fails here, before any task runs
+    agent = _agent(agent_name, model, None) if scenarios else None  # a bad agent or model fails here, first
+    # where the results come from, taken before anything runs: commit, checkout state, command, configs
+    record = run_record({"suite": "paper", "agent": agent_name, "model": model,
+                         "agent_config": getattr(agent, "config", None), "episodes": episodes, "seed": seed,
+                         "target_angle_deg": target_angle_deg, "only": only.pattern if only else None,
+                         "baselines": baselines, "calibration": calibration_label if calibration is not None else None,
+                         "tasks": {name: load_task_config(name) for name in ("light", "heavy")}})
     out.mkdir(parents=True, exist_ok=True)
     label = calibration_label or "given data"
     with_calibration = calibration is not None and bool(scenarios)
@@ -479,7 +486,7 @@ def run_paper_suite(agent_name: str, out: Path, episodes: int = 10, seed: int = 
     if with_calibration:
         by_name = {row["scenario"]: row for row in rows}
         calibration_rows = [(by_name[name], by_name[name + suffix]) for name, _ in scenarios]
-    results: dict[str, Any] = {"suite": "paper", "agent": agent_name, "rows": rows,
+    results: dict[str, Any] = {"suite": "paper", "agent": agent_name, "provenance": record, "rows": rows,
                                "episodes": {name: strip_traces(runs) for name, runs in runs_by_name.items()}}
     if calibration_rows:
         results["calibration"] = {"label": label, "samples": len(calibration),

@@ -41,7 +41,6 @@ import multiprocessing
 import os
 import platform
 import shutil
-import subprocess
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -51,6 +50,7 @@ import numpy as np
 
 from suction_gym.evaluation import run_episodes
 from suction_gym.evaluation.parallel import describe, run_tasks
+from suction_gym.evaluation.provenance import DirtyTreeError, checkout_state  # noqa: F401  (the study's error)
 
 ENV_ID = "suction_gym/BlockTilt-v0"
 LIGHT_MASS = 0.108  # kg, the light block's nominal mass
@@ -73,8 +73,6 @@ DEFAULT_METHODS = ("scratch", "residual")
 RESIDUAL_METHODS = ("residual", "residual_nominal")
 #: The shipped training configs, in the checkout (``configs/train``; not part of the installed package).
 TRAIN_CONFIGS = Path(__file__).resolve().parents[2] / "configs" / "train"
-#: The repository the study records (its commit, its uncommitted changes).
-REPO_ROOT = Path(__file__).resolve().parents[2]
 LABELS = {"scratch": "SAC from scratch", "residual": "residual SAC",
           "residual_nominal": "residual SAC, nominal mixture", "base": "base agent"}
 RAW_DIR = "rl_study_raw"
@@ -86,10 +84,6 @@ RUNTIME_KEYS = ("workers", "runs_dir", "progress", "ray")
 EPISODE_KEYS = ("seed", "success", "failure", "final_angle_deg", "final_error_deg", "return", "steps")
 BOOTSTRAP_SAMPLES = 2000
 BOOTSTRAP_SEED = 0
-
-
-class DirtyTreeError(RuntimeError):
-    """The checkout has uncommitted or untracked files and the study was not told to run anyway."""
 
 
 # ---------------------------------------------------------------------- evaluation
@@ -235,38 +229,9 @@ def run_job(job: dict[str, Any]) -> dict[str, Any]:
 
 
 # ---------------------------------------------------------------------- provenance
-def _git(*args: str) -> str:
-    return subprocess.run(["git", *args], cwd=REPO_ROOT, capture_output=True, text=True, check=True).stdout
-
-
 def provenance(allow_dirty: bool = False) -> dict[str, Any]:
-    """The commit the study runs at and the state of the whole checkout, checked before any run.
-
-    Raises:
-        DirtyTreeError: the checkout has uncommitted changes or untracked (not ignored)
-            files, or is no git checkout, and ``allow_dirty`` is False. With
-            ``allow_dirty`` the diff against the commit and the untracked files' hashes
-            are recorded instead.
-    """
-    try:
-        commit = _git("rev-parse", "HEAD").strip()
-        status = [line for line in _git("status", "--porcelain", "--untracked-files=all").splitlines() if line]
-    except (OSError, subprocess.CalledProcessError) as error:
-        if not allow_dirty:
-            raise DirtyTreeError(f"{REPO_ROOT} is not a git checkout, so the study cannot record its commit: "
-                                 "run it from a checkout, or pass --allow-dirty to run unrecorded") from error
-        return {"commit": None, "dirty": True, "changed": [], "diff": None, "untracked": {}}
-    if status and not allow_dirty:
-        shown = ", ".join(line[3:] for line in status[:8]) + (" ..." if len(status) > 8 else "")
-        raise DirtyTreeError(f"the checkout has {len(status)} uncommitted or untracked file(s) ({shown}): commit "
-                             "them, or pass --allow-dirty to run anyway (the diff is then recorded)")
-    record: dict[str, Any] = {"commit": commit, "dirty": bool(status), "changed": [line[3:] for line in status]}
-    if status:
-        record["diff"] = _git("diff", "HEAD")
-        untracked = [line[3:] for line in status if line.startswith("??")]
-        record["untracked"] = {name: hashlib.sha256((REPO_ROOT / name).read_bytes()).hexdigest()
-                               for name in untracked if (REPO_ROOT / name).is_file()}
-    return record
+    """The commit the study runs at and the state of the whole checkout (:func:`checkout_state`)."""
+    return checkout_state(allow_dirty)
 
 
 def hashed_settings(settings: dict[str, Any]) -> dict[str, Any]:

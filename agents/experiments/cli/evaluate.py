@@ -45,6 +45,7 @@ from agents.registry import AGENTS, make_agent
 from suction_gym.calibration.dataset import load_calibration
 from suction_gym.cli import UsageError, parse_sets, progress_bar, run
 from suction_gym.evaluation import markdown_table, run_episodes, strip_traces, summarise_episodes
+from suction_gym.evaluation.provenance import run_record
 from suction_gym.hardware.config import load_rig_config
 from suction_gym.hardware.first_contact import explained_connection_errors
 
@@ -224,6 +225,11 @@ def main(argv: Sequence[str] | None = None) -> int:
                        perturbation=perturbation, effector=effector, cup_law=args.cup_law)
         name = f"{args.agent}:{args.task}" + (f" {effector}" if effector != "suction_cup" else "") \
             + "".join(f" {k}={v}" for k, v in perturbation.items())
+    # where the results come from, taken before any episode: commit, checkout state, command, configs
+    record = run_record({"arguments": vars(args), "perturbation": perturbation,
+                         "agent_config": getattr(agent, "config", None),
+                         "task": getattr(env.unwrapped, "config", None) if args.env == "sim" else None,
+                         "rig": getattr(env.unwrapped, "rig", None)})
     try:
         seeds = range(args.seed, args.seed + args.episodes)
         if args.ray is not None:
@@ -250,7 +256,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     row = summarise_episodes(episodes, name)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    results = {"rows": [row], "episodes": {name: strip_traces(episodes)}}
+    results = {"provenance": record, "rows": [row], "episodes": {name: strip_traces(episodes)}}
     (out / "results.json").write_text(json.dumps(results, indent=2))
     (out / "results.md").write_text(markdown_table([row]))
     if args.json:
