@@ -27,6 +27,7 @@ import suction_gym  # noqa: F401  (registers the environments)
 from agents.registry import make_agent
 from suction_gym.cli import progress_bar
 from suction_gym.evaluation import markdown_table, run_episodes, strip_traces, summarise_episodes
+from suction_gym.evaluation.provenance import run_record
 
 ENV_ID = "suction_gym/BlockTilt-v0"
 #: The real rig's F/T bias level (docs/cup_law.md, the rig's share): per force axis (N), per torque axis (N m).
@@ -165,6 +166,11 @@ def run_robust_suite(out: Path, episodes: int = 50, seed: int = 0, agents: Seque
     scenarios = [s for s in robust_suite() if only is None or only.search(s.name)]
     if not scenarios:
         raise ValueError(f"no scenario of the robust suite matches {only.pattern if only else None!r}")
+    # where the results come from, taken before anything runs: commit, checkout state, command, configs
+    record = run_record({"suite": "robust", "distribution": ROBUST_DISTRIBUTION, "episodes": episodes, "seed": seed,
+                         "target_angle_deg": target_angle_deg, "only": only.pattern if only else None,
+                         "agents": {name: getattr(make_agent(name), "config", None) for name in agents},
+                         "scenarios": scenarios})
     out.mkdir(parents=True, exist_ok=True)
     rows, all_runs = [], {}
     seeds = range(seed, seed + episodes)
@@ -184,7 +190,8 @@ def run_robust_suite(out: Path, episodes: int = 50, seed: int = 0, agents: Seque
     for agent_name in agents:
         runs = [e for name, r in all_runs.items() if name.startswith(f"{agent_name}: ") for e in r]
         totals.append(_row(agent_name, "all", runs))
-    results = {"suite": "robust", "distribution": ROBUST_DISTRIBUTION, "target_angle_deg": target_angle_deg,
+    results = {"suite": "robust", "provenance": record, "distribution": ROBUST_DISTRIBUTION,
+               "target_angle_deg": target_angle_deg,
                "seeds": [seed, seed + episodes - 1], "rows": rows, "totals": totals,
                "episodes": {name: strip_traces(runs) for name, runs in all_runs.items()}}
     table = side_by_side(totals + rows)
