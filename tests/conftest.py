@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import gc
 import os
+from collections.abc import Callable
+from typing import Any
 
 import pytest
 
@@ -31,3 +34,25 @@ def realtime_scheduling():
         yield "SCHED_FIFO 5"
     finally:
         os.sched_setscheduler(0, before[0], before[1])
+
+
+@pytest.fixture(scope="module")
+def frozen_collector():
+    """Objects made so far frozen out of the garbage collector for a module: shorter collector pauses in real time."""
+    gc.collect()
+    gc.freeze()
+    yield
+    gc.unfreeze()
+
+
+@pytest.fixture(scope="session")
+def make_real_env() -> Callable[..., Any]:
+    """``make_real_env(twin, **kwargs)``: the real env pointed at a (possibly ephemeral-port) twin."""
+    import gymnasium as gym
+
+    from suction_gym.hardware import REAL_ENV_ID
+
+    def make(twin: Any, **kwargs: Any) -> Any:
+        return gym.make(REAL_ENV_ID, config=twin.rig, overrides=twin.rig_overrides(), **kwargs)
+
+    return make

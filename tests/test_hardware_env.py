@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import gc
 import time
 
 import gymnasium as gym
@@ -10,12 +9,11 @@ import numpy as np
 import pytest
 
 import suction_gym  # noqa: F401  (registers the simulated env)
-from suction_gym.hardware import REAL_ENV_ID
 from suction_gym.hardware.drivers.netft import CMD_SET_SOFTWARE_BIAS, STATUS_SATURATION
 from suction_gym.hardware.twin import TwinProcess, loopback_rig_config
 
 # Real-time loopback runs against the twin: deselected by default (pyproject, docs/safety.md).
-pytestmark = [pytest.mark.realtime, pytest.mark.usefixtures("realtime_scheduling")]
+pytestmark = [pytest.mark.realtime, pytest.mark.usefixtures("realtime_scheduling", "frozen_collector")]
 
 START_Z = 0.1107  # the light task's nominal wrist height
 # the twin runs in its own process; the env here still meets a shared machine's pauses (a GC pass, the load):
@@ -29,16 +27,6 @@ MODULE_RIG = {
 }
 
 
-def _make(twin: TwinProcess, **kwargs) -> gym.Env:
-    return gym.make(REAL_ENV_ID, config=twin.rig, overrides=twin.rig_overrides(), **kwargs)
-
-
-@pytest.fixture(scope="module", autouse=True)
-def _quiet_collector():
-    gc.collect()
-    gc.freeze()
-    yield
-    gc.unfreeze()
 
 
 @pytest.fixture(scope="module")
@@ -49,8 +37,8 @@ def twin():
 
 
 @pytest.fixture(scope="module")
-def env(twin):
-    env = _make(twin)
+def env(make_real_env, twin):
+    env = make_real_env(twin)
     yield env
     env.close()
 
@@ -67,10 +55,10 @@ def fresh(twin, env):
 
 
 # ---------------------------------------------------------------------- API
-def test_spaces_and_task_equal_the_simulations(twin: TwinProcess) -> None:
+def test_spaces_and_task_equal_the_simulations(make_real_env, twin: TwinProcess) -> None:
     for kwargs in ({}, {"task": "heavy", "finger_offset": 0.005, "target_angle_deg": 45.0}):
         sim = gym.make("suction_gym/BlockTilt-v0", **kwargs)
-        real = _make(twin, **kwargs)
+        real = make_real_env(twin, **kwargs)
         try:
             assert real.observation_space == sim.observation_space
             assert real.action_space == sim.action_space

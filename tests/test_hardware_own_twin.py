@@ -6,7 +6,6 @@ Each test here starts its own twin (in its own process), so none runs beside the
 
 from __future__ import annotations
 
-import gc
 import json
 import os
 import select
@@ -31,7 +30,7 @@ from suction_gym.hardware.real.env import HardwareError
 from suction_gym.hardware.twin import TwinProcess, loopback_rig_config
 
 # Real-time loopback runs against the twin: deselected by default (pyproject, docs/safety.md).
-pytestmark = [pytest.mark.realtime, pytest.mark.usefixtures("realtime_scheduling")]
+pytestmark = [pytest.mark.realtime, pytest.mark.usefixtures("realtime_scheduling", "frozen_collector")]
 
 REPO = Path(__file__).resolve().parents[1]
 START_Z = 0.1107  # the light task's nominal wrist height
@@ -45,16 +44,6 @@ SLOW_RIG_BASE = {
 FAST_RIG = {"safety": WATCHDOGS, "episode": {"approach_speed": 0.05, "settle_time": 0.1, "sigint_handler": False}}
 
 
-def _make(twin: TwinProcess, **kwargs) -> gym.Env:
-    return gym.make(REAL_ENV_ID, config=twin.rig, overrides=twin.rig_overrides(), **kwargs)
-
-
-@pytest.fixture(scope="module", autouse=True)
-def _quiet_collector():
-    gc.collect()
-    gc.freeze()
-    yield
-    gc.unfreeze()
 
 
 @pytest.fixture()
@@ -83,8 +72,9 @@ def _assert_shut_down(twin: TwinProcess) -> None:
 
 
 # ---------------------------------------------------------------------- shutdown, dry run, logs
-def test_close_shuts_down_cleanly_and_logs_everything_for_replay(own_twin: TwinProcess, tmp_path: Path) -> None:
-    env = _make(own_twin, log_dir=tmp_path)
+def test_close_shuts_down_cleanly_and_logs_everything_for_replay(make_real_env, own_twin: TwinProcess,
+                                                                  tmp_path: Path) -> None:
+    env = make_real_env(own_twin, log_dir=tmp_path)
     env.reset(seed=0)
     for _ in range(3):
         env.step(np.array([0.2, 0.0, -0.2, 0.0, 0.0, 0.0]))
@@ -107,7 +97,7 @@ def test_close_shuts_down_cleanly_and_logs_everything_for_replay(own_twin: TwinP
     assert calls[-1] == {**calls[-1], "event": "shutdown", "reason": "close"}
 
 
-def test_an_exception_inside_step_shuts_down_cleanly(own_twin: TwinProcess) -> None:
+def test_an_exception_inside_step_shuts_down_cleanly(make_real_env, own_twin: TwinProcess) -> None:
     calls = []
 
     def broken_estimator(obs: np.ndarray) -> float:
@@ -116,7 +106,7 @@ def test_an_exception_inside_step_shuts_down_cleanly(own_twin: TwinProcess) -> N
             raise ZeroDivisionError("estimator bug")
         return 0.0
 
-    env = _make(own_twin, angle_estimator=broken_estimator)
+    env = make_real_env(own_twin, angle_estimator=broken_estimator)
     env.reset(seed=0)
     env.step(np.zeros(6))
     with pytest.raises(ZeroDivisionError):
@@ -207,9 +197,9 @@ def test_an_operator_prompt_without_a_terminal_is_an_error_not_a_hang(own_twin: 
         env.close()
 
 
-def test_authentication_failure_stops_the_reset_cleanly(own_twin: TwinProcess) -> None:
+def test_authentication_failure_stops_the_reset_cleanly(make_real_env, own_twin: TwinProcess) -> None:
     own_twin.faults.rws_auth_failure = True
-    env = _make(own_twin)
+    env = make_real_env(own_twin)
     with pytest.raises(RwsAuthError):
         env.reset(seed=0)
     with pytest.raises(RuntimeError, match="shut down"):
@@ -217,11 +207,11 @@ def test_authentication_failure_stops_the_reset_cleanly(own_twin: TwinProcess) -
     env.close()
 
 
-def test_robotware7_rig_runs_over_https_with_basic_auth() -> None:
+def test_robotware7_rig_runs_over_https_with_basic_auth(make_real_env) -> None:
     rig = loopback_rig_config("twin", {**FAST_RIG, "rws": {"version": 7, "vacuum_signal": "EtherCAT/DSQC1030/DO_VAC"}})
     twin = TwinProcess(rig).start()
     try:
-        env = _make(twin)
+        env = make_real_env(twin)
         try:
             env.reset(seed=0)
             for _ in range(2):
@@ -238,12 +228,12 @@ def test_robotware7_rig_runs_over_https_with_basic_auth() -> None:
 
 # ---------------------------------------------------------------------- a motion outlasting its step
 @pytest.fixture()
-def slow_rig():
+def slow_rig(make_real_env):
     """A twin and env whose per-cycle limit makes a full step's motion outlast the step (5 mm at 5 mm/s)."""
     safety = {**SLOW_RIG_BASE["safety"], "max_cycle_translation": 0.00002, "command_timeout": 0.2}
     rig = loopback_rig_config("twin", {**SLOW_RIG_BASE, "safety": safety})
     twin = TwinProcess(rig).start()
-    env = _make(twin)
+    env = make_real_env(twin)
     yield twin, env
     env.close()
     twin.stop()

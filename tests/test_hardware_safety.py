@@ -7,7 +7,6 @@ not asserted here: ``scripts/measure_safety.py`` measures them for ``docs/safety
 
 from __future__ import annotations
 
-import gc
 import time
 
 import gymnasium as gym
@@ -15,14 +14,13 @@ import numpy as np
 import pytest
 
 import suction_gym  # noqa: F401  (registers the envs)
-from suction_gym.hardware import REAL_ENV_ID
 from suction_gym.hardware.drivers.netft import STATUS_SATURATION
 from suction_gym.hardware.geometry import Pose
 from suction_gym.hardware.real.safety import check_pose
 from suction_gym.hardware.twin import TwinProcess, loopback_rig_config
 
 # Real-time loopback runs against the twin: deselected by default (pyproject, docs/safety.md).
-pytestmark = [pytest.mark.realtime, pytest.mark.usefixtures("realtime_scheduling")]
+pytestmark = [pytest.mark.realtime, pytest.mark.usefixtures("realtime_scheduling", "frozen_collector")]
 
 START_Z = 0.1107  # the light task's nominal wrist height
 WATCHDOGS = {"egm_timeout": 0.15, "ft_timeout": 0.15}  # a shared machine's pauses: a little slack
@@ -32,16 +30,6 @@ RIG = {
 }
 
 
-def _make(twin: TwinProcess, **kwargs) -> gym.Env:
-    return gym.make(REAL_ENV_ID, config=twin.rig, overrides=twin.rig_overrides(), **kwargs)
-
-
-@pytest.fixture(scope="module", autouse=True)
-def _quiet_collector():
-    gc.collect()
-    gc.freeze()
-    yield
-    gc.unfreeze()
 
 
 @pytest.fixture(scope="module")
@@ -52,8 +40,8 @@ def twin():
 
 
 @pytest.fixture(scope="module")
-def env(twin):
-    env = _make(twin)
+def env(make_real_env, twin):
+    env = make_real_env(twin)
     yield env
     env.close()
 
