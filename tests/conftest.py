@@ -56,3 +56,32 @@ def make_real_env() -> Callable[..., Any]:
         return gym.make(REAL_ENV_ID, config=twin.rig, overrides=twin.rig_overrides(), **kwargs)
 
     return make
+
+
+@pytest.fixture(scope="module")
+def twin(request: pytest.FixtureRequest):
+    """A twin (its own process) shared by a real-time module, built from the module's ``SHARED_TWIN_RIG`` overrides."""
+    from suction_gym.hardware.twin import TwinProcess, loopback_rig_config
+
+    twin = TwinProcess(loopback_rig_config("twin", request.module.SHARED_TWIN_RIG)).start()
+    yield twin
+    twin.stop()
+
+
+@pytest.fixture(scope="module")
+def env(make_real_env: Callable[..., Any], twin: Any):
+    """The real env on the module's shared twin."""
+    env = make_real_env(twin)
+    yield env
+    env.close()
+
+
+@pytest.fixture()
+def fresh(twin: Any, env: Any):
+    """The module's env reset, every twin fault off before and after."""
+    twin.reset_faults()
+    twin.set_motors(True)
+    env.reset(seed=0)
+    yield env
+    twin.reset_faults()
+    twin.set_motors(True)

@@ -10,7 +10,7 @@ import pytest
 
 import suction_gym  # noqa: F401  (registers the simulated env)
 from suction_gym.hardware.drivers.netft import CMD_SET_SOFTWARE_BIAS, STATUS_SATURATION
-from suction_gym.hardware.twin import TwinProcess, loopback_rig_config
+from suction_gym.hardware.twin import TwinProcess
 
 # Real-time loopback runs against the twin: deselected by default (pyproject, docs/safety.md).
 pytestmark = [pytest.mark.realtime, pytest.mark.usefixtures("realtime_scheduling", "frozen_collector")]
@@ -19,39 +19,12 @@ START_Z = 0.1107  # the light task's nominal wrist height
 # the twin runs in its own process; the env here still meets a shared machine's pauses (a GC pass, the load):
 # watchdogs a little longer than a real rig's, and objects made so far frozen out of the collector
 WATCHDOGS = {"egm_timeout": 0.15, "ft_timeout": 0.15}
-MODULE_RIG = {
+SHARED_TWIN_RIG = {
     "safety": {"workspace_max": [0.20, 0.08, START_Z + 0.015], "tilt_cone_deg": 3.0, "max_step_translation": 0.006,
                "max_cycle_translation": 0.0005, **WATCHDOGS},  # a slow per-cycle limit, to see it act
     "episode": {"approach_speed": 0.05, "bias_on_reset": False, "settle_time": 0.1, "sigint_handler": False},
     "wrench": {"bias_mode": "box"},
 }
-
-
-
-
-@pytest.fixture(scope="module")
-def twin():
-    twin = TwinProcess(loopback_rig_config("twin", MODULE_RIG)).start()
-    yield twin
-    twin.stop()
-
-
-@pytest.fixture(scope="module")
-def env(make_real_env, twin):
-    env = make_real_env(twin)
-    yield env
-    env.close()
-
-
-@pytest.fixture()
-def fresh(twin, env):
-    """The module's env reset, every twin fault off before and after."""
-    twin.reset_faults()
-    twin.set_motors(True)
-    env.reset(seed=0)
-    yield env
-    twin.reset_faults()
-    twin.set_motors(True)
 
 
 # ---------------------------------------------------------------------- API

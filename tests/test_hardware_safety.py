@@ -17,44 +17,17 @@ import suction_gym  # noqa: F401  (registers the envs)
 from suction_gym.hardware.drivers.netft import STATUS_SATURATION
 from suction_gym.hardware.geometry import Pose
 from suction_gym.hardware.real.safety import check_pose
-from suction_gym.hardware.twin import TwinProcess, loopback_rig_config
+from suction_gym.hardware.twin import TwinProcess
 
 # Real-time loopback runs against the twin: deselected by default (pyproject, docs/safety.md).
 pytestmark = [pytest.mark.realtime, pytest.mark.usefixtures("realtime_scheduling", "frozen_collector")]
 
 START_Z = 0.1107  # the light task's nominal wrist height
 WATCHDOGS = {"egm_timeout": 0.15, "ft_timeout": 0.15}  # a shared machine's pauses: a little slack
-RIG = {
+SHARED_TWIN_RIG = {
     "safety": {"workspace_max": [0.20, 0.08, START_Z + 0.015], **WATCHDOGS},
     "episode": {"approach_speed": 0.05, "settle_time": 0.1, "sigint_handler": False},
 }
-
-
-
-
-@pytest.fixture(scope="module")
-def twin():
-    twin = TwinProcess(loopback_rig_config("twin", RIG)).start()
-    yield twin
-    twin.stop()
-
-
-@pytest.fixture(scope="module")
-def env(make_real_env, twin):
-    env = make_real_env(twin)
-    yield env
-    env.close()
-
-
-@pytest.fixture()
-def fresh(twin, env):
-    """The module's env reset, every twin fault off before and after."""
-    twin.reset_faults()
-    twin.set_motors(True)
-    env.reset(seed=0)
-    yield env
-    twin.reset_faults()
-    twin.set_motors(True)
 
 
 def _set_points_task(twin: TwinProcess, since: float) -> list[Pose]:

@@ -166,18 +166,18 @@ def run_robust_suite(out: Path, episodes: int = 50, seed: int = 0, agents: Seque
     scenarios = [s for s in robust_suite() if only is None or only.search(s.name)]
     if not scenarios:
         raise ValueError(f"no scenario of the robust suite matches {only.pattern if only else None!r}")
+    built = {name: make_agent(name) for name in agents}
     # where the results come from, taken before anything runs: commit, checkout state, command, configs
     record = run_record({"suite": "robust", "distribution": ROBUST_DISTRIBUTION, "episodes": episodes, "seed": seed,
                          "target_angle_deg": target_angle_deg, "only": only.pattern if only else None,
-                         "agents": {name: getattr(make_agent(name), "config", None) for name in agents},
+                         "agents": {name: getattr(agent, "config", None) for name, agent in built.items()},
                          "scenarios": scenarios})
     out.mkdir(parents=True, exist_ok=True)
     rows, all_runs = [], {}
     seeds = range(seed, seed + episodes)
     diagnostics = EpisodeDiagnostics()
     with progress_bar(len(agents) * len(scenarios) * episodes, "suite robust", "episode") as bar:
-        for agent_name in agents:
-            agent = make_agent(agent_name)
+        for agent_name, agent in built.items():
             for scenario in scenarios:
                 env = make_env(scenario, target_angle_deg)
                 try:

@@ -40,6 +40,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from suction_gym.hardware.drivers import egm_pb
 from suction_gym.hardware.drivers.egm_cycle import (
+    EGM_CYCLE,
     CycleLimits,
     PoseLimits,
     Quat,
@@ -63,7 +64,6 @@ from suction_gym.hardware.log import EGM, RX, TX, DatagramLog
 
 Array = NDArray[np.float64]
 
-EGM_CYCLE = 0.004  # s, the controller's default
 
 
 @dataclass(frozen=True)

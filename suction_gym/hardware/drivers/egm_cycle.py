@@ -31,6 +31,9 @@ class CycleLimits(Protocol):
     ft_timeout: float
 
 
+#: s between EgmRobot datagrams, the controller's default
+EGM_CYCLE = 0.004
+
 Vec = tuple[float, float, float]
 Quat = tuple[float, float, float, float]
 

@@ -21,6 +21,7 @@ reads is missed.
 from __future__ import annotations
 
 import contextlib
+import functools
 import socket
 import struct
 import threading
@@ -163,12 +164,14 @@ class NetFTCalibration:
                 raise ValueError(f"unknown {kind} unit {unit!r}; known: {sorted(table)} (or a spelling of one: "
                                  f"{spellings})")
 
-    @property
+    @functools.cached_property
     def scale(self) -> NDArray[np.float64]:
-        """SI per count for Fx..Tz."""
+        """SI per count for Fx..Tz (read-only; computed once: every record of the stream is scaled by it)."""
         f = FORCE_UNITS[unit_key(self.force_unit)] / self.counts_per_force
         t = TORQUE_UNITS[unit_key(self.torque_unit)] / self.counts_per_torque
-        return np.array([f, f, f, t, t, t])
+        scale = np.array([f, f, f, t, t, t])
+        scale.setflags(write=False)
+        return scale
 
     def to_si(self, counts: NDArray[np.integer] | tuple[int, ...]) -> NDArray[np.float64]:
         """Counts (6, or N x 6) to N and N m."""

@@ -517,6 +517,7 @@ class BlockTiltRealEnv(gym.Env):
         twist = action * self.task.action_scale
         dp, dr, clamped = limit_step(self.safety, twist[:3], twist[3:])
         motion_lost = False
+        st: EgmStatus | None = None  # the worker's state after the motion, observed as is
         goal_p = self._cmd_p + dp
         goal_q = quat_normalize(quat_mul(rotvec_to_quat(dr), self._cmd_q))
         reason = check_pose(self.safety, goal_p, goal_q)
@@ -538,7 +539,7 @@ class BlockTiltRealEnv(gym.Env):
                     self._cmd_p, self._cmd_q = st.commanded_position, st.commanded_quat
                     motion_lost = True
         self._step_count += 1
-        obs = self._observe()
+        obs = self._observe(st)
         self._estimate = self._estimate_angle(obs)
         self._fault = fault
         terminated = fault is not None

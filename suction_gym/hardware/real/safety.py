@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from suction_gym.hardware.drivers.egm_cycle import COMMAND_TOLERANCE
+from suction_gym.hardware.drivers.egm_cycle import COMMAND_TOLERANCE, EGM_CYCLE
 from suction_gym.hardware.geometry import (
     quat_mul,
     quat_normalize,
@@ -97,7 +97,7 @@ def check_pose(config: SafetyConfig, position: ArrayLike, quat: ArrayLike, measu
     return None
 
 
-def streaming_lag(config: SafetyConfig, window: float, cycle: float = 0.004) -> str | None:
+def streaming_lag(config: SafetyConfig, window: float, cycle: float = EGM_CYCLE) -> str | None:
     """Why a full step cannot be streamed within ``window`` s at the per-cycle limits, or None if it can.
 
     A step's motion is streamed over ``window`` (the control period times the motion fraction);

@@ -64,7 +64,6 @@ class NetFTBox:
         self.rng = rng
         self.calibration = NetFTCalibration(config.counts_per_force, config.counts_per_torque, config.force_unit,
                                             config.torque_unit)
-        self._scale = self.calibration.scale  # SI per count, fixed for the box
         self.log = log
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind((host, int(port)))
@@ -118,7 +117,7 @@ class NetFTBox:
 
     def _record(self, status: int) -> bytes:
         # np.clip's Python-level checks cost more than the rest of a record: the ufuncs instead (1 kHz)
-        raw = np.minimum(np.maximum(np.rint(self.sensor_wrench() / self._scale), _INT32_MIN), _INT32_MAX)
+        raw = np.minimum(np.maximum(np.rint(self.sensor_wrench() / self.calibration.scale), _INT32_MIN), _INT32_MAX)
         counts = np.minimum(np.maximum(raw.astype(np.int64) - self._bias_counts, _INT32_MIN), _INT32_MAX)
         self._rdt_sequence = (self._rdt_sequence + 1) & 0xFFFFFFFF
         return RdtRecord(self._rdt_sequence, self._ft_sequence & 0xFFFFFFFF, int(status),
