@@ -12,6 +12,27 @@ import pytest
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 
+@pytest.fixture(scope="session")
+def first_actions() -> Callable[..., Any]:
+    """``first_actions(agent, env, n)``: the agent's first ``n`` actions from ``env.reset(seed=0)`` (n x 6).
+
+    Compares two agents action for action on the same start.
+    """
+    import numpy as np
+
+    def run(agent: Any, env: Any, n: int = 5) -> Any:
+        obs, _ = env.reset(seed=0)
+        agent.reset(env)
+        actions = []
+        for _ in range(n):
+            action = agent.act(obs)
+            actions.append(action)
+            obs, *_ = env.step(action)
+        return np.array(actions)
+
+    return run
+
+
 @pytest.fixture(scope="module")
 def realtime_scheduling():
     """Run this test process at SCHED_FIFO 5 for a module, as a rig's control PC runs the env.

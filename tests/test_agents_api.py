@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 
 import gymnasium as gym
@@ -24,23 +25,12 @@ ENV_ID = "suction_gym/BlockTilt-v0"
 QUIET = {"progress": False}
 
 
-def _first_actions(agent, env: gym.Env, n: int = 5) -> np.ndarray:
-    obs, _ = env.reset(seed=0)
-    agent.reset(env)
-    actions = []
-    for _ in range(n):
-        action = agent.act(obs)
-        actions.append(action)
-        obs, *_ = env.step(action)
-    return np.array(actions)
-
-
 # ---------------------------------------------------------------------- the contract and the registry
-def test_the_agents_follow_the_contract() -> None:
+def test_the_agents_follow_the_contract(first_actions: Callable[..., np.ndarray]) -> None:
     env = gym.make(ENV_ID, task="light")
     for agent in (ScriptedTiltAgent(), QPAgent(calibration=QUIET), make_agent("scripted")):
         assert isinstance(agent, Agent)
-        actions = _first_actions(agent, env, 2)
+        actions = first_actions(agent, env, 2)
         assert actions.dtype == np.float32 and actions.shape == (2, 6) and np.all(np.abs(actions) <= 1.0)
         assert isinstance(agent_info(agent), dict)
     assert not isinstance(object(), Agent), "an object without reset/act is no agent"
@@ -96,19 +86,20 @@ def test_calibration_for_task_refuses_bad_settings(tmp_path: Path) -> None:
     assert not any(tmp_path.rglob("*.npz")), "a refused call collects nothing"
 
 
-def test_agents_take_the_calibration_data_as_an_argument(tmp_path: Path) -> None:
+def test_agents_take_the_calibration_data_as_an_argument(tmp_path: Path,
+                                                         first_actions: Callable[..., np.ndarray]) -> None:
     """A data set, or its file, handed in gives the same agent as the default for the task."""
     dataset = calibration_dataset(load_agent_config(calibration=QUIET))
     env = gym.make(ENV_ID, task="light")
-    default = _first_actions(QPAgent(calibration=QUIET), env)
-    np.testing.assert_array_equal(_first_actions(QPAgent(calibration=dataset), env), default)
+    default = first_actions(QPAgent(calibration=QUIET), env)
+    np.testing.assert_array_equal(first_actions(QPAgent(calibration=dataset), env), default)
     path = tmp_path / "cal.npz"
     dataset.save(path)
-    np.testing.assert_array_equal(_first_actions(QPAgent(calibration=path), env), default)
+    np.testing.assert_array_equal(first_actions(QPAgent(calibration=path), env), default)
     open_loop = OpenLoopAgent(calibration=dataset)
-    np.testing.assert_array_equal(_first_actions(open_loop, env), _first_actions(OpenLoopAgent(), env))
+    np.testing.assert_array_equal(first_actions(open_loop, env), first_actions(OpenLoopAgent(), env))
     other = calibration_for_task("light", n_samples=200, seed=1, cache_dir=tmp_path, progress=False)
-    assert not np.array_equal(_first_actions(QPAgent(calibration=other), env), default), \
+    assert not np.array_equal(first_actions(QPAgent(calibration=other), env), default), \
         "the agent uses the data it is handed"
     with pytest.raises(FileNotFoundError, match="nothing.npz"):
         QPAgent(calibration=tmp_path / "nothing.npz")

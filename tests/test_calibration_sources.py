@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import re
+from collections.abc import Callable
 from pathlib import Path
 
 import gymnasium as gym
@@ -37,17 +38,6 @@ def synthetic() -> CalibrationDataset:
     return synthetic_dataset(1500, seed=3)
 
 
-def _first_actions(agent, env: gym.Env, n: int = 4) -> np.ndarray:
-    obs, _ = env.reset(seed=0)
-    agent.reset(env)
-    actions = []
-    for _ in range(n):
-        action = agent.act(obs)
-        actions.append(action)
-        obs, *_ = env.step(action)
-    return np.array(actions)
-
-
 def test_load_calibration_reads_both_layouts_by_content(tmp_path: Path, synthetic: CalibrationDataset) -> None:
     npz = synthetic.save(tmp_path / "rig.npz")
     assert load_calibration(npz) == synthetic
@@ -66,17 +56,18 @@ def test_load_calibration_reads_both_layouts_by_content(tmp_path: Path, syntheti
         load_calibration(tmp_path / "broken.json")
 
 
-def test_the_agents_take_the_real_layout_as_a_path(tmp_path: Path, synthetic: CalibrationDataset) -> None:
+def test_the_agents_take_the_real_layout_as_a_path(tmp_path: Path, synthetic: CalibrationDataset,
+                                                   first_actions: Callable[..., np.ndarray]) -> None:
     """A JSON file in the real rig's layout gives the agent the same model as the data set it holds."""
     path = write_real_layout(synthetic, tmp_path / "cup.json")
     dataset = CalibrationDataset.from_real_file(path)
     env = gym.make(ENV_ID, task="light")
-    from_path = _first_actions(QPAgent(calibration=path), env)
-    np.testing.assert_array_equal(from_path, _first_actions(QPAgent(calibration=dataset), env))
-    default = _first_actions(QPAgent(calibration={"progress": False}), env)
+    from_path = first_actions(QPAgent(calibration=path), env)
+    np.testing.assert_array_equal(from_path, first_actions(QPAgent(calibration=dataset), env))
+    default = first_actions(QPAgent(calibration={"progress": False}), env)
     assert not np.array_equal(from_path, default), "the agent uses the data it is handed, not the simulated rig's"
     open_loop = OpenLoopAgent(calibration=str(path))
-    np.testing.assert_array_equal(_first_actions(open_loop, env), _first_actions(OpenLoopAgent(calibration=dataset),
+    np.testing.assert_array_equal(first_actions(open_loop, env), first_actions(OpenLoopAgent(calibration=dataset),
                                                                                   env))
     env.close()
 
