@@ -11,7 +11,7 @@ from __future__ import annotations
 import dataclasses
 import types
 import typing
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from importlib.resources import files
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, TypeVar
@@ -136,3 +136,25 @@ def merge(base: Mapping[str, Any], override: Mapping[str, Any]) -> dict[str, Any
         else:
             merged[key] = value
     return merged
+
+
+def load_preset_config(cls: type[T], source: str | Path | T | Mapping[str, Any] | None,
+                       overrides: Mapping[str, Any], *, preset: Callable[[str], Traversable], default: str,
+                       label: str) -> T:
+    """The dataclass ``cls`` from a YAML path, a preset name, a mapping, a built ``cls`` or the ``default`` preset.
+
+    ``overrides`` merge into what the source holds (nested, key by key); a YAML holds what
+    differs from ``cls``'s defaults. ``preset`` finds a shipped preset by name; ``label``
+    names a mapping source in errors (``"qp agent config"``).
+    """
+    if isinstance(source, cls) and not overrides:
+        return source
+    if isinstance(source, cls):
+        raise ConfigError(f"overrides need a YAML path or mapping, not a built {cls.__name__}")
+    if isinstance(source, Mapping):
+        data, where = dict(source), label
+    else:
+        path = Path(source) if source is not None and is_yaml_path(source) else preset(
+            default if source is None else str(source))
+        data, where = load_yaml(path), str(path)
+    return from_dict(cls, merge(data, overrides), where=where)

@@ -55,7 +55,7 @@ from agents.qp.config import QPAgentConfig, agent_preset, load_agent_config
 from agents.qp.cup_model import LocallyLinearCupModel
 from agents.qp.kinematics import BlockTiltKinematics, wrist_twist
 from suction_gym.calibration.dataset import CalibrationDataset
-from suction_gym.config import ConfigError, from_dict, is_yaml_path, load_yaml, merge
+from suction_gym.config import ConfigError, load_preset_config
 from suction_gym.mechanics.contact import octagon_directions
 from suction_gym.mechanics.rotations import quat_to_matrix, rotvec_to_matrix
 from suction_gym.spaces import OBS_SLICES
@@ -124,17 +124,8 @@ def load_open_loop_config(source: str | Path | OpenLoopConfig | dict[str, Any] |
 
     A YAML (preset or file) holds what differs from :class:`OpenLoopConfig`'s defaults.
     """
-    if isinstance(source, OpenLoopConfig) and not overrides:
-        return source
-    if isinstance(source, OpenLoopConfig):
-        raise ConfigError("overrides need a YAML path or mapping, not a built OpenLoopConfig")
-    if isinstance(source, dict):
-        data, where = dict(source), "open loop config"
-    else:
-        path = Path(source) if source is not None and is_yaml_path(source) else agent_preset(
-            DEFAULT_PRESET if source is None else str(source))
-        data, where = load_yaml(path), str(path)
-    return from_dict(OpenLoopConfig, merge(data, overrides), where=where)
+    return load_preset_config(OpenLoopConfig, source, overrides, preset=agent_preset, default=DEFAULT_PRESET,
+                              label="open loop config")
 
 
 @dataclass

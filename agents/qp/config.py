@@ -6,7 +6,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from suction_gym.config import ConfigError, find_preset, from_dict, is_yaml_path, load_yaml, merge, preset_names
+from suction_gym.config import ConfigError, find_preset, load_preset_config, preset_names
 
 if TYPE_CHECKING:
     from importlib.resources.abc import Traversable
@@ -346,14 +346,5 @@ def load_agent_config(source: str | Path | QPAgentConfig | dict[str, Any] | None
 
     A YAML (preset or file) holds what differs from :class:`QPAgentConfig`'s defaults.
     """
-    if isinstance(source, QPAgentConfig) and not overrides:
-        return source
-    if isinstance(source, QPAgentConfig):
-        raise ConfigError("overrides need a YAML path or mapping, not a built QPAgentConfig")
-    if isinstance(source, dict):
-        data, where = dict(source), "qp agent config"
-    else:
-        path = Path(source) if source is not None and is_yaml_path(source) else agent_preset(
-            DEFAULT_PRESET if source is None else str(source))
-        data, where = load_yaml(path), str(path)
-    return from_dict(QPAgentConfig, merge(data, overrides), where=where)
+    return load_preset_config(QPAgentConfig, source, overrides, preset=agent_preset, default=DEFAULT_PRESET,
+                              label="qp agent config")
