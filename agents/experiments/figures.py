@@ -15,6 +15,17 @@ import numpy as np
 from agents.experiments.paper import PAPER_CALIBRATION_ERRORS
 
 
+def _save(fig: Any, path: Path, tight: bool = False) -> Path:
+    """Write ``fig`` to ``path`` (120 dpi) and close it; ``tight``: lay it out tightly first."""
+    import matplotlib.pyplot as plt
+
+    if tight:
+        fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
 def _legend_below(fig: Any, axis: Any) -> None:
     """One legend for a grid of panels, below them, where it covers no curve; then the layout (title above)."""
     handles, labels = axis.get_legend_handles_labels()
@@ -51,9 +62,7 @@ def baseline_figures(out: Path, episodes: dict[str, list[dict[str, Any]]],
         _legend_below(fig, axes.flat[0])
         fig.suptitle("contact wrench, closed loop (QP agent) against open loop (light block; "
                      "the paper's -2 mm is our table +2 mm)")
-        written.append(out / "fig5_open_loop_wrenches.png")
-        fig.savefig(written[-1], dpi=120)
-        plt.close(fig)
+        written.append(_save(fig, out / "fig5_open_loop_wrenches.png"))
     finger = [r for r in baseline_rows
               if r["scenario"].startswith("point finger, finger") and "told" not in r["scenario"]]
     if finger:
@@ -78,10 +87,7 @@ def baseline_figures(out: Path, episodes: dict[str, list[dict[str, Any]]],
         ax.set(xlabel="finger offset towards the pivot edge (mm)", ylabel="μ_f needed",
                title="push-only point finger, light block (docs/point_finger.md)")
         ax.legend(fontsize=8)
-        fig.tight_layout()
-        written.append(out / "point_finger_mechanics.png")
-        fig.savefig(written[-1], dpi=120)
-        plt.close(fig)
+        written.append(_save(fig, out / "point_finger_mechanics.png", tight=True))
     return written
 
 
@@ -130,10 +136,7 @@ def suite_figures(out: Path, episodes: dict[str, list[dict[str, Any]]]) -> list[
         ax_err.axhline(0.0, color="0.6", linewidth=0.8)
         ax_err.set(xlabel="time step", ylabel="angle error (deg)", title="errors (mean over episodes)")
         ax_err.legend(fontsize=8)
-        fig.tight_layout()
-        written.append(out / "fig3_angles.png")
-        fig.savefig(written[-1], dpi=120)
-        plt.close(fig)
+        written.append(_save(fig, out / "fig3_angles.png", tight=True))
     wrench_runs = {"nominal": nominal, **{name: episodes.get(f"light, {name}", [])
                                           for name in PAPER_CALIBRATION_ERRORS}}
     if any(wrench_runs.values()):
@@ -150,9 +153,7 @@ def suite_figures(out: Path, episodes: dict[str, list[dict[str, Any]]]) -> list[
             axis.set(ylabel=labels[k], xlabel="time step" if k >= 3 else None)
         _legend_below(fig, axes.flat[0])
         fig.suptitle("the cup's contact wrench on the block under calibration errors (light block, QP agent)")
-        written.append(out / "fig4_contact_wrenches.png")
-        fig.savefig(written[-1], dpi=120)
-        plt.close(fig)
+        written.append(_save(fig, out / "fig4_contact_wrenches.png"))
     times = np.array([1e3 * t for runs in episodes.values() for e in runs for t in e["trace"]["act_time"]])
     if times.size:
         # a few slow steps (the machine's load) reach tens of ms: log bins and a log axis keep the bulk readable
@@ -166,10 +167,7 @@ def suite_figures(out: Path, episodes: dict[str, list[dict[str, Any]]]) -> list[
         ax.set(xlabel="act() time (ms, log scale)", ylabel="steps",
                title=f"controller step time ({times.size} steps, max {high:.1f} ms)")
         ax.legend(fontsize=8)
-        fig.tight_layout()
-        written.append(out / "step_times.png")
-        fig.savefig(written[-1], dpi=120)
-        plt.close(fig)
+        written.append(_save(fig, out / "step_times.png", tight=True))
     return written
 
 
