@@ -49,7 +49,7 @@ def light_episode(dataset):
         assert np.all(np.abs(action) <= 1.0)
         trace["estimate"].append(agent.info["estimated_angle"])
         trace["info"].append(dict(agent.info))
-        trace["params"].append(dict(agent.controller.qp._values))
+        trace["params"].append(agent.controller.qp.parameter_vector.copy())
         obs, _, terminated, truncated, info = env.step(action)
         trace["angle"].append(info["object_angle"])
     trace["final"] = info
@@ -135,8 +135,7 @@ def test_control_qp_constraints_hold_and_backends_agree(light_episode) -> None:
     qp = controller.qp
     steps = [0, 5, 20, 40, 55, 70]
     for step in steps:
-        for param_id, value in light_episode["params"][step].items():
-            qp.set(qp._param_slices[param_id][0], value)
+        qp.parameter_vector[:] = light_episode["params"][step]
         fast = qp.solve_daqp()
         reference = qp.solve_cvxpy(cp.CLARABEL)
         assert fast.ok and reference.ok, (step, fast.status, reference.status)

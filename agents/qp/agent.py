@@ -28,11 +28,14 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from agents.qp import step_kernels
 from agents.qp.config import QPAgentConfig, load_agent_config
 from agents.qp.controller import ControlPlan, TiltController
 from agents.qp.cup_model import LocallyLinearCupModel
 from agents.qp.effector import EffectorQP
 from agents.qp.estimator import Estimate, TiltEstimator
+from agents.qp.fused_step import FusedCupStep
+from agents.qp.fused_step import supports as fused_supports
 from agents.qp.kinematics import BlockTiltKinematics
 from agents.qp.local_model import linearise
 from agents.qp.point_finger import PointFingerQP
@@ -98,17 +101,30 @@ class SuctionCupQP(EffectorQP):
         self.model = model
         self.estimator = TiltEstimator(kinematics, config.estimator)
         self.controller = TiltController(kinematics, task, config.controller)
+        #: the step on the compiled kernels (agents.qp.fused_step), or None: the numpy path
+        self.fused: FusedCupStep | None = None
+        if config.kernels == "compiled" and not step_kernels.COMPILED:
+            raise ConfigError("qp agent kernels 'compiled' needs numba, which is not installed (pip install numba)")
+        if config.kernels != "numpy" and step_kernels.COMPILED and fused_supports(config):
+            self.fused = FusedCupStep(self.estimator, self.controller, model, config)
 
     def reset(self, task: Task) -> None:
         self.estimator.reset(0.0)
         self.controller.reset(quat_to_matrix(task.initial_wrist_quat))
+        if self.fused is not None:
+            self.fused.model = self.model
+            self.fused.reset()
 
     def estimate(self, wrist_position: Array, wrist_rotation: Array, reading: Array) -> Estimate:
         cfg = self.config
+        if self.fused is not None:
+            return self.fused.estimate(wrist_position, wrist_rotation, reading)
         return self.estimator.update(wrist_position, wrist_rotation, reading, self.model, cfg.backend, cfg.fallback)
 
     def plan(self, estimate: Estimate, reference: float) -> ControlPlan:
         cfg = self.config
+        if self.fused is not None:
+            return self.fused.plan(estimate, reference)
         local = estimate.local  # "shared": the estimator's linearisation
         if cfg.controller.linearise_at == "estimate":
             local = linearise(self.model, estimate.state.X, cfg.estimator.slope)

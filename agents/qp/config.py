@@ -249,6 +249,9 @@ class QPAgentConfig:
             tare, ``env.unwrapped.free_space_reading``, as a rig operator biases the
             sensor before contact; an env without one leaves the reading as read and
             ``info["tared"]`` says so).
+        kernels: the suction cup's step: ``"auto"`` (the compiled kernels of
+            :mod:`agents.qp.fused_step` when numba is installed, else numpy), ``"compiled"``
+            (those, numba required) or ``"numpy"`` (the reference path the kernels are tested against).
     """
 
     backend: str = "daqp"
@@ -261,8 +264,11 @@ class QPAgentConfig:
     effector: str | None = None
     point_finger: PointFingerConfig = field(default_factory=PointFingerConfig)
     tare: str = "none"
+    kernels: str = "auto"
 
     def __post_init__(self) -> None:
+        if self.kernels not in ("auto", "compiled", "numpy"):
+            raise ConfigError(f"qp agent kernels must be 'auto', 'compiled' or 'numpy', got {self.kernels!r}")
         if self.tare not in ("none", "free_space"):
             raise ConfigError(f"qp agent tare must be 'none' or 'free_space', got {self.tare!r}")
         if self.effector is not None and self.effector not in ("suction_cup", "point_finger"):

@@ -262,9 +262,14 @@ class TiltController(ContactSchedule):
         problem gave it (``degradation``, ``goal``, ``normal_force``, ``friction``,
         ``cone_violation``). None solved: ``velocity`` None, hold.
         """
-        c = self.config
         goal = self.set_parameters(s, W, local, reference)
-        threshold = self._threshold
+        return self.solve_plan(s, goal, self._threshold, backend, fallback)
+
+    def solve_plan(self, s: BlockState, goal: float, threshold: float, backend: str = "daqp",
+                   fallback: str | None = None) -> ControlPlan:
+        """:meth:`plan` once every parameter is written, eq. 1's goal and eq. 10's threshold among them."""
+        c = self.config
+        self._threshold = threshold
         preload_run, self._preload_run = self._preload_run, 0  # preload steps in a row (see _preload)
         result = self._solve(backend, fallback, retry=self.retries)
         degradation = "none"

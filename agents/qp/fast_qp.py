@@ -26,6 +26,8 @@ import numpy as np
 import scipy.sparse as sp
 from numpy.typing import NDArray
 
+from agents.qp import step_kernels
+
 #: DAQP's exit flags that mean a usable solution (optimal, soft-optimal).
 _DAQP_OK = (1, 2)
 #: DAQP ``sense`` flags.
@@ -117,6 +119,10 @@ class CompiledQP:
         for dense, rows in targets:
             self._targets.append((dense.reshape(-1, order="F"), rows, slice(offset, offset + rows.size)))
             offset += rows.size
+        # the same scatter for the compiled kernel: each tensor row's dense target (0 P, 1 q, 2 A|b) and entry
+        which = {id(self._P): 0, id(self._q): 1, id(self._Ab): 2}
+        row_target = np.concatenate([np.full(rows.size, which[id(dense)], dtype=np.int64) for dense, rows in targets])
+        row_flat = np.concatenate([np.asarray(rows, dtype=np.int64) for _, rows in targets])
         # P's tensor holds each entry once per symmetric position (cvxpy's full P); check layout.
         self._var_cols = {}
         for name, var in self.variables.items():
@@ -128,6 +134,43 @@ class CompiledQP:
         self._lower = np.zeros(m)
         self._upper[self.n_eq:] = _INFINITY
         self.last_x: NDArray[np.float64] | None = None
+        #: whether :meth:`matrices` runs the compiled kernel (:func:`agents.qp.step_kernels.qp_matrices`) in place of
+        #: scipy's sparse product and numpy's scatter (same sums in the same order); see :meth:`use_kernels`
+        self.kernels = False
+        tensor = self._tensor
+        self._kernel_args = (tensor.data.astype(np.float64), tensor.indices.astype(np.int64),
+                             tensor.indptr.astype(np.int64), self._param_vec, row_target, row_flat,
+                             self._P.reshape(-1, order="F"), self._q, self._Ab.reshape(-1, order="F"), self._upper,
+                             self._lower, self.n_eq)
+        self._q_head, self._A = self._q[:-1], self._Ab[:, :-1]
+        #: ids of the Parameters given a value (the values themselves live in the parameter vector)
+        self._assigned: set[int] = set()
+
+    def use_kernels(self, on: bool = True) -> None:
+        """Build the QP data with the compiled kernel (needs numba) or, ``on`` False, with scipy and numpy."""
+        if on and not step_kernels.COMPILED:
+            raise ValueError("the compiled QP data path needs numba, which is not installed (pip install numba)")
+        self.kernels = bool(on)
+
+    def parameter_offset(self, param: cp.Parameter) -> int:
+        """Where ``param``'s values start in the parameter vector (column-major, cvxpy's layout)."""
+        return self._param_slices[param.id][1]
+
+    @property
+    def parameter_vector(self) -> NDArray[np.float64]:
+        """The parameter vector the QP data are built from (written in place by the step kernels)."""
+        return self._param_vec
+
+    def mark_assigned(self, params: list[cp.Parameter]) -> None:
+        """Record that ``params`` were written straight into :attr:`parameter_vector`."""
+        self._assigned.update(param.id for param in params)
+
+    def value(self, param: cp.Parameter) -> NDArray[np.float64] | float:
+        """``param``'s current value, read back from the parameter vector."""
+        _, start, stop = self._param_slices[param.id]
+        if param.shape == ():
+            return float(self._param_vec[start])
+        return self._param_vec[start:stop].reshape(param.shape, order="F").copy()
 
     # ------------------------------------------------------------------ data
     def set(self, param: cp.Parameter, value) -> None:
@@ -141,28 +184,34 @@ class CompiledQP:
             self._param_vec[start] = value
         else:
             self._param_vec[start:stop] = np.ravel(value, order="F")
-        self._values[param.id] = value
+        self._assigned.add(param.id)
 
     def copy_parameters(self, other: CompiledQP) -> None:
         """Give the Parameters this problem shares with ``other`` the values ``other`` has."""
-        for param_id, value in other._values.items():
+        for param_id in other._assigned:
             if param_id in self._param_slices:
-                self.set(self._param_slices[param_id][0], value)
+                _, start, stop = other._param_slices[param_id]
+                _, mine, _ = self._param_slices[param_id]
+                self._param_vec[mine:mine + stop - start] = other._param_vec[start:stop]
+                self._assigned.add(param_id)
 
     def sync_parameters(self) -> None:
-        """Copy the values given by :meth:`set` into the cvxpy Parameters."""
-        for param_id, value in self._values.items():
-            self._param_slices[param_id][0].value = value
+        """Copy the values given by :meth:`set` (or written in place) into the cvxpy Parameters."""
+        for param_id in self._assigned:
+            param = self._param_slices[param_id][0]
+            param.value = self.value(param)
 
     def matrices(self) -> tuple[NDArray[np.float64], ...]:
         """The current standard-form data ``(P, q, A_eq, b_eq, A_in, b_in)`` (see the module docstring)."""
-        if len(self._values) != len(self._param_slices):
-            missing = [p.name() for pid, (p, _, _) in self._param_slices.items() if pid not in self._values]
+        if len(self._assigned) != len(self._param_slices):
+            missing = [p.name() for pid, (p, _, _) in self._param_slices.items() if pid not in self._assigned]
             raise ValueError(f"parameters without a value: {missing}")
-        vec = self._param_vec
-        values = self._tensor @ vec
-        for flat, rows, part in self._targets:
-            flat[rows] = values[part]
+        if self.kernels:  # DAQP's bounds too
+            step_kernels.qp_matrices(*self._kernel_args)
+        else:
+            values = self._tensor @ self._param_vec
+            for flat, rows, part in self._targets:
+                flat[rows] = values[part]
         A, b = self._Ab[:, :-1], self._Ab[:, -1]
         e = self.n_eq
         return self._P, self._q[:-1], A[:e], b[:e], A[e:], b[e:]
@@ -184,12 +233,17 @@ class CompiledQP:
     def solve_daqp(self, warm_start: bool = False) -> QPResult:
         """Solve with DAQP on the compiled matrices (the fast path)."""
         start = time.perf_counter()
-        P, q, A_eq, b_eq, A_in, b_in = self.matrices()
-        A = self._Ab[:, :-1]
-        b = self._Ab[:, -1]
         upper, lower = self._upper, self._lower
-        np.negative(b[:self.n_eq], out=upper[:self.n_eq])
-        np.negative(b, out=lower)
+        if self.kernels and len(self._assigned) == len(self._param_slices):
+            step_kernels.qp_matrices(*self._kernel_args)  # P, q, A|b and DAQP's bounds in one call
+            P, q, A = self._P, self._q_head, self._A
+        else:
+            P, q, A_eq, b_eq, A_in, b_in = self.matrices()
+            A = self._Ab[:, :-1]
+            b = self._Ab[:, -1]
+            if not self.kernels:
+                np.negative(b[:self.n_eq], out=upper[:self.n_eq])
+                np.negative(b, out=lower)
         kwargs = {}
         if warm_start and self.last_x is not None:
             kwargs["primal_start"] = self.last_x

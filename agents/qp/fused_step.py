@@ -1,0 +1,175 @@
+"""The suction-cup QP agent's step on the compiled kernels: same estimate and plan, a few calls instead of hundreds.
+
+:class:`FusedCupStep` does what :meth:`agents.qp.estimator.TiltEstimator.update` and
+:meth:`agents.qp.controller.TiltController.plan` do, on the same estimator and controller
+(their state: angle, contact offset, previous wrist pose and forces, the compiled QPs), with
+the kinematics, the linearisation and the parameter writes in the kernels of
+:mod:`agents.qp.step_kernels` and the QP data built by the compiled scatter. Per step:
+one kernel call for the predicted state and wrench, the two cup-model queries (one
+``stiffness``, one ``displacement``, shared by both QPs), one call for all of the
+estimation QP's parameters, its DAQP solve, one call for the estimate's state and wrench,
+one for all of the control QP's parameters, its solve (and the controller's retries, if
+any, as on the numpy path). Configurations it does not cover (``estimator.inverse:
+newton``) keep the numpy path: :func:`supports`.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from agents.qp import step_kernels as k
+from agents.qp.config import QPAgentConfig
+from agents.qp.controller import ControlPlan, TiltController
+from agents.qp.estimator import Estimate, TiltEstimator
+from agents.qp.kinematics import BlockState
+from agents.qp.local_model import LocalCupModel
+from suction_gym.mechanics.rotations import matrix_to_rotvec
+
+Array = NDArray[np.float64]
+#: :func:`agents.qp.local_model.linearise`'s defaults, which both QPs use.
+_LENGTH, _EIG_FLOOR = 0.01, 0.05
+
+
+def supports(config: QPAgentConfig) -> bool:
+    """Whether :class:`FusedCupStep` covers this configuration (else the agent keeps the numpy path)."""
+    return config.estimator.inverse == "model"
+
+
+def _offsets(owner: Any, names: tuple[str, ...]) -> NDArray[np.int64]:
+    """Each named Parameter's start in ``owner.qp``'s parameter vector (-1: the problem has none)."""
+    out = []
+    for name in names:
+        param = getattr(owner, name, None)
+        out.append(-1 if param is None else owner.qp.parameter_offset(param))
+    return np.array(out, dtype=np.int64)
+
+
+class FusedCupStep:
+    """Estimation and control of one step on the compiled kernels (see the module docstring).
+
+    Args:
+        estimator, controller: the agent's, whose state this step reads and updates.
+        model: the cup model (a :class:`agents.qp.cup_model.LocallyLinearCupModel`).
+        config: the agent's config; must be :func:`supports`-ed.
+    """
+
+    def __init__(self, estimator: TiltEstimator, controller: TiltController, model: Any,
+                 config: QPAgentConfig) -> None:
+        if not supports(config):
+            raise ValueError("the compiled step needs estimator.inverse 'model'")
+        self.estimator, self.controller, self.model, self.config = estimator, controller, model, config
+        self.geometry = k.geometry_vector(estimator.kin)
+        self.weight = float(estimator.kin.weight)
+        self._est_at = _offsets(estimator, k.ESTIMATOR_PARAMETERS)
+        self._ctl_at = _offsets(controller, k.CONTROLLER_PARAMETERS)
+        self._est_params = [getattr(estimator, n) for n in k.ESTIMATOR_PARAMETERS]
+        self._ctl_params = [getattr(controller, n) for n in k.CONTROLLER_PARAMETERS
+                            if getattr(controller, n, None) is not None]
+        estimator.qp.use_kernels()
+        controller.qp.use_kernels()
+        self._state = np.empty(k.STATE_SIZE)
+        self._W = np.empty(6)
+        self._v_r = np.empty(6)
+        self._max_step = float(np.deg2rad(controller.config.max_goal_step_deg))
+        step = controller.config.displacement_step  # the controller's trust bound (eq. 14's neighbourhood)
+        self._trust = np.zeros(6) if step is None else np.array([step[0]] * 3 + [step[1]] * 3, dtype=np.float64)
+        self._default_previous = np.array([0.0, 0.0, 0.5 * controller.kin.weight] * 2 + [0.0] * 6)
+        self._zeros3 = np.zeros(3)
+        self._last: tuple[Estimate, Array, Array, Array] | None = None  # estimate, state, L, slope
+        self._previous_wrist: tuple[Array, Array] | None = None
+
+    def reset(self) -> None:
+        """New episode (after the estimator's reset): no previous wrist pose."""
+        self._previous_wrist = None
+        self._last = None
+
+    def _slope(self, x: Array) -> Array:
+        if self.config.estimator.slope == "jacobian":
+            return self.model.jacobian(x)
+        return self.model.stiffness(x)
+
+    def _linearise(self, x: Array) -> tuple[Array, Array, Array, Array]:
+        """(slope, L, G, Hessian) of the local cup model at x (fresh arrays)."""
+        slope = self._slope(x)
+        out = np.empty((3, 6, 6))
+        k.linearise(slope, x, _LENGTH, _EIG_FLOOR, out[0], out[1], out[2])
+        return slope, out[0], out[1], out[2]
+
+    def estimate(self, wrist_position: Array, wrist_rotation: Array, reading: Array) -> Estimate:
+        """:meth:`TiltEstimator.update` on the kernels."""
+        est, cfg, model = self.estimator, self.estimator.config, self.model
+        qp = est.qp
+        backend, fallback = self.config.backend, self.config.fallback
+        if self._previous_wrist is None:
+            self._previous_wrist = (wrist_position, wrist_rotation)
+        v_r = self._v_r
+        k.wrist_twist(*self._previous_wrist, wrist_position, wrist_rotation, v_r)
+        self._previous_wrist = (wrist_position, wrist_rotation)
+        state, W, geometry, vec = self._state, self._W, self.geometry, qp.parameter_vector
+        limit = cfg.max_contact_offset if cfg.estimate_contact_offset else 0.0
+        result = None
+        for _ in range(max(1, cfg.iterations)):
+            k.observe(geometry, est.angle, est.contact_offset, wrist_position, wrist_rotation, reading, state, W)
+            X = state[k.X_AT:]
+            if cfg.linearise_at == "predicted":
+                X_lin = X.copy()
+                slope, L, G, H = self._linearise(X_lin)
+                X_m = model.displacement(W)
+            else:
+                X_m = model.displacement(W)
+                X_lin = X_m
+                slope, L, G, H = self._linearise(X_lin)
+            k.estimator_parameters(geometry, state, W, v_r, X_m, L, G, est.angle, est.contact_offset, limit, vec,
+                                   self._est_at)
+            if self._est_params:  # written in place at every step from now on
+                qp.mark_assigned(self._est_params)
+                self._est_params = []
+            result = qp.solve(backend)
+            if not result.ok and fallback is not None and fallback != backend:
+                result = qp.solve(fallback)
+            if not result.ok:
+                break
+            rate = float(result.values["v"][4])
+            est.angle = min(max(est.angle + rate, 0.0), est.max_angle)
+            est.contact_offset = min(max(est.contact_offset + float(result.values["offset_rate"]), -limit), limit)
+            v_r[:] = 0.0  # further iterations relinearise at the new estimate and current wrist
+        final = np.empty(k.STATE_SIZE + 6)
+        k.observe(geometry, est.angle, est.contact_offset, wrist_position, wrist_rotation, reading,
+                  final[:k.STATE_SIZE], final[k.STATE_SIZE:])
+        s = BlockState(est.angle, final[k.R_O:k.R_O + 9].reshape(3, 3), final[k.P_O:k.P_O + 3],
+                       final[k.R_C:k.R_C + 9].reshape(3, 3), final[k.P_C:k.P_C + 3],
+                       final[k.R_W:k.R_W + 9].reshape(3, 3), final[k.P_W:k.P_W + 3], final[k.P_RE:k.P_RE + 3],
+                       final[k.EDGES:k.EDGES + 6].reshape(2, 3), final[k.X_AT:k.X_AT + 6],
+                       float(est.contact_offset))
+        local = LocalCupModel(X_lin, slope, H, L, G, cfg.slope)
+        estimate = Estimate(est.angle, s, final[k.STATE_SIZE:], X_m, local, result)
+        self._last = (estimate, final, L, slope)
+        return estimate
+
+    def plan(self, estimate: Estimate, reference: float) -> ControlPlan:
+        """:meth:`TiltController.plan` on the kernels, for the estimate :meth:`estimate` returned last."""
+        ctl, cfg = self.controller, self.config
+        if self._last is None or self._last[0] is not estimate:
+            raise ValueError("FusedCupStep.plan takes the estimate its estimate() returned last")
+        _, final, L, slope = self._last
+        s = estimate.state
+        if ctl.config.linearise_at == "estimate":
+            slope, L, _, _ = self._linearise(s.X)
+        goal = min(max(reference - s.angle, -self._max_step), self._max_step)
+        previous = self._default_previous if ctl.previous_forces is None else ctl.previous_forces
+        assert ctl.initial_wrist_rotation is not None, "call reset() first"
+        rotation = self._zeros3
+        if ctl.config.rotation_gain:
+            back = -ctl.config.rotation_gain * matrix_to_rotvec(s.wrist_rotation @ ctl.initial_wrist_rotation.T)
+            rotation = ctl.w_rot * back
+        threshold = ctl.threshold(s.angle)
+        k.controller_parameters(final[:k.STATE_SIZE], estimate.wrench, L, slope, self.weight, goal, previous,
+                                ctl.q_dlam, self._trust, rotation, threshold, ctl.friction,
+                                ctl.qp.parameter_vector, self._ctl_at)
+        if self._ctl_params:
+            ctl.qp.mark_assigned(self._ctl_params)
+            self._ctl_params = []
+        return ctl.solve_plan(s, goal, threshold, cfg.backend, cfg.fallback)
