@@ -30,7 +30,7 @@ AGENTS: dict[str, str] = {
 }
 
 #: Entries that can be the residual agent's base (no learned model of their own).
-BASE_AGENTS: tuple[str, ...] = ("qp", "scripted")
+BASE_AGENTS: tuple[str, ...] = ("qp", "qp_robust", "scripted")
 
 
 class AgentUnavailableError(ValueError):

@@ -124,3 +124,57 @@ def test_the_nominal_mixture_keeps_the_nominal_task_in_training() -> None:
     assert rl_study.study_config("residual", 0, settings).env.nominal_fraction == 0.0
     with pytest.raises(ValueError, match="nominal fraction"):
         NominalMixture(a.envs[0], a.envs[1], 1.0)
+
+
+def test_a_study_skipping_the_start_evaluation_in_processes_gives_the_serial_studys_curves(tmp_path: Path) -> None:
+    """The untrained residual's step-0 point is its base's episodes; two processes give the serial runs' bytes."""
+    methods = ["residual"]
+    full = _micro(tmp_path / "runs_a", seeds=[0])
+    rl_study.run_study(full, tmp_path / "a", methods, allow_dirty=True)
+    skipped = _micro(tmp_path / "runs_b", seeds=[0], start_eval=False)
+    rl_study.run_study(skipped, tmp_path / "b", methods, allow_dirty=True)
+    rl_study.run_study(_micro(tmp_path / "runs_c", seeds=[0], start_eval=False, workers=2), tmp_path / "c", methods,
+                       allow_dirty=True)
+    raw = json.loads((tmp_path / "b/rl_study_raw/residual_s0.json").read_text())
+    assert raw["start_is_base"] and [p["steps"] for p in raw["curve"]] == [30, 60]  # no evaluation at step 0
+    a, b = (json.loads((tmp_path / f"{x}/rl_study.json").read_text()) for x in "ab")
+    assert a["aggregate"]["residual"]["curve"] == b["aggregate"]["residual"]["curve"]
+    assert a["aggregate"]["residual"]["per_seed"] == b["aggregate"]["residual"]["per_seed"]
+    assert b["aggregate"]["residual"]["start_from_base"] and "start_from_base" not in a["aggregate"]["residual"]
+    assert "by construction" in (tmp_path / "b/rl_study.md").read_text()
+    serial, processes = _files(tmp_path / "b"), _files(tmp_path / "c")
+    for name in sorted(set(serial) - {"rl_study_raw/manifest.json", "rl_study_raw/timing.json"}):
+        assert serial[name] == processes[name], f"{name} differs between the serial and the two-process study"
+    manifest = json.loads((tmp_path / "c/rl_study_raw/manifest.json").read_text())
+    assert manifest["runtime"]["backend"] == "processes (2)"
+
+    # a study stopped before its end renders what finished and names what did not
+    (tmp_path / "b/rl_study_raw/residual_s0.json").unlink()
+    assert study_rl.main(["--render", str(tmp_path / "b/rl_study_raw"), "--out", str(tmp_path / "partial")]) == 0
+    partial = json.loads((tmp_path / "partial/rl_study.json").read_text())
+    assert partial["missing_runs"] == ["residual_s0"] and "residual" not in partial["aggregate"]
+    assert "Incomplete study" in (tmp_path / "partial/rl_study.md").read_text()
+
+
+def test_the_distribution_is_a_named_setting_of_the_study() -> None:
+    settings = _micro(Path("unused"), distribution="low_friction")
+    assert settings["ranges"]["friction"] == [0.2, 0.5]
+    assert {k: v for k, v in settings["ranges"].items() if k != "friction"} == \
+        {k: v for k, v in rl_study.STUDY_RANGES.items() if k != "friction"}
+    assert rl_study.study_config("residual_nominal", 0, settings).env.randomize["friction"] == [0.2, 0.5]
+    assert rl_study.study_config("residual", 0, _micro(Path("unused"))).env.randomize == rl_study.STUDY_RANGES
+    assert rl_study.config_hash(settings, ["residual"]) != rl_study.config_hash(_micro(Path("unused")), ["residual"])
+    assert "friction 0.2-0.5" in rl_study.describe_ranges(settings["ranges"])
+    assert "table height ±3 mm" in rl_study.describe_ranges(settings["ranges"])
+    with pytest.raises(ValueError, match="unknown distribution 'icy'"):
+        _micro(Path("unused"), distribution="icy")
+
+
+def test_the_study_takes_the_robust_agent_as_its_base(capsys: pytest.CaptureFixture[str]) -> None:
+    from agents.qp.agent import QPAgent
+    from agents.rl.residual import make_base_agent
+
+    assert isinstance(make_base_agent("qp_robust"), QPAgent)
+    assert study_rl.parser().parse_args(["--base", "qp_robust"]).base == "qp_robust"
+    assert study_rl.cli(["--workers", "2", "--ray", "auto"]) == 2
+    assert "--workers" in capsys.readouterr().err

@@ -62,6 +62,13 @@ STUDY_RANGES: dict[str, Any] = {
     "friction": [0.5, 1.0],
     "ft_bias": [[-0.3, -0.3, -0.3, -0.005, -0.005, -0.005], [0.3, 0.3, 0.3, 0.005, 0.005, 0.005]],
 }
+#: The study's distributions by name (``--distribution``): "study", the one above; "low_friction", the same
+#: with the block-table friction down to 0.2, below what the robust agent assumes (0.4, cones at 0.34: its
+#: ``friction`` and ``friction_margin``), where it slips (docs/rl_study.md).
+DISTRIBUTIONS: dict[str, dict[str, Any]] = {
+    "study": STUDY_RANGES,
+    "low_friction": {**STUDY_RANGES, "friction": [0.2, 0.5]},
+}
 EVAL_SEED = 700_000  # evaluation episodes: seeds EVAL_SEED + i (training envs use the run seed); --eval-seed
 NOMINAL_SEED = 800_000
 #: Share of nominal episodes in the residual_nominal method's training.
@@ -80,6 +87,11 @@ RAW_DIR = "rl_study_raw"
 RAW_FORMAT = 2
 #: Settings that say how the study runs, not what it computes: left out of the config hash.
 RUNTIME_KEYS = ("workers", "runs_dir", "progress", "ray")
+#: How a perturbation key reads on the page: label, unit shown, scale from SI.
+RANGE_LABELS: dict[str, tuple[str, str, float]] = {
+    "cup_stiffness_scale": ("cup stiffness", "x", 1.0), "table_z_offset": ("table height", " mm", 1e3),
+    "pad_thickness": ("foam pad", " mm", 1e3), "mass_scale": ("block mass", " kg", LIGHT_MASS),
+    "friction": ("friction", "", 1.0)}
 #: What an evaluation episode's raw record keeps (all of it deterministic; act() times are not).
 EPISODE_KEYS = ("seed", "success", "failure", "final_angle_deg", "final_error_deg", "return", "steps")
 BOOTSTRAP_SAMPLES = 2000
@@ -105,14 +117,19 @@ def _env(randomize: dict[str, Any] | None) -> Any:
     return gym.make(ENV_ID, task="light", randomize=randomize or None)
 
 
-def _study_eval_callback(make_agent: Callable[[Any], Any], seeds: Sequence[int], every: int, label: str) -> Any:
-    """An SB3 callback evaluating the current policy on the fixed episodes every ``every`` steps."""
+def _study_eval_callback(make_agent: Callable[[Any], Any], seeds: Sequence[int], every: int, label: str,
+                         ranges: dict[str, Any] | None = None, at_start: bool = True) -> Any:
+    """An SB3 callback evaluating the current policy on the fixed episodes every ``every`` steps.
+
+    ``ranges`` is the distribution (default :data:`STUDY_RANGES`); ``at_start`` False skips the
+    evaluation before training (a zero-initialised residual's is its base agent's, by construction).
+    """
     from stable_baselines3.common.callbacks import BaseCallback
 
     class StudyEval(BaseCallback):
         def __init__(self) -> None:
             super().__init__()
-            self.env = _env(STUDY_RANGES)
+            self.env = _env(STUDY_RANGES if ranges is None else ranges)
             self.curve: list[dict[str, Any]] = []
             self.eval_time = 0.0
             self._next = 0
@@ -130,7 +147,8 @@ def _study_eval_callback(make_agent: Callable[[Any], Any], seeds: Sequence[int],
                   flush=True)
 
         def _on_training_start(self) -> None:
-            self._evaluate()
+            if at_start:
+                self._evaluate()
             self._next = (self.num_timesteps // every + 1) * every
 
         def _on_step(self) -> bool:
@@ -174,7 +192,7 @@ def study_config(method: str, seed: int, settings: dict[str, Any]) -> Any:
         if settings.get(key) is not None:
             override["hyperparams"][key] = settings[key]
     data = merge(data, override)
-    data["env"] = {"id": ENV_ID, "kwargs": {"task": "light"}, "randomize": STUDY_RANGES}
+    data["env"] = {"id": ENV_ID, "kwargs": {"task": "light"}, "randomize": settings.get("ranges", STUDY_RANGES)}
     if method == "residual_nominal":  # the training mixture keeps the nominal task (agents.rl.mixture)
         data["env"]["nominal_fraction"] = settings.get("nominal_fraction", NOMINAL_FRACTION)
     if residual:
@@ -199,10 +217,11 @@ def run_job(job: dict[str, Any]) -> dict[str, Any]:
     settings, method, seed = job["settings"], job["method"], job["seed"]
     eval_seeds = [settings["eval_seed"] + i for i in range(settings["eval_episodes"])]
     nominal_seeds = [NOMINAL_SEED + i for i in range(settings["nominal_episodes"])]
+    ranges = settings.get("ranges", STUDY_RANGES)
     start = time.perf_counter()
     if method == "base":
         base = make_base_agent(settings["base"])
-        dist = evaluate(base, _env(STUDY_RANGES), eval_seeds)
+        dist = evaluate(base, _env(ranges), eval_seeds)
         nominal = evaluate(base, _env(None), nominal_seeds)
         raw = {"format": RAW_FORMAT, "method": "base", "seed": None, "episodes": dist, "nominal": nominal}
         return {"raw": raw, "timing": {"time_s": time.perf_counter() - start}}
@@ -217,12 +236,17 @@ def run_job(job: dict[str, Any]) -> dict[str, Any]:
     def make_agent(model: Any) -> PolicyAgent:
         return PolicyAgent(model, model.get_vec_normalize_env(), base=eval_base, alpha=alpha, name=method)
 
-    callback = _study_eval_callback(make_agent, eval_seeds, settings["eval_every"], f"{method} seed {seed}")
+    # a zero-initialised residual's start is its base agent's episodes (the step-0 point is then the base's)
+    start_is_base = method in RESIDUAL_METHODS and not settings.get("start_eval", True)
+    callback = _study_eval_callback(make_agent, eval_seeds, settings["eval_every"], f"{method} seed {seed}",
+                                    ranges, at_start=not start_is_base)
     model = train(config, run_dir, progress=settings["progress"], callbacks=[callback])
     nominal = evaluate(make_agent(model), _env(None), nominal_seeds)
     total = time.perf_counter() - start
     raw = {"format": RAW_FORMAT, "method": method, "seed": seed, "config": config.to_dict(),
            "curve": callback.curve, "nominal": nominal}
+    if start_is_base:
+        raw["start_is_base"] = True
     timing = {"time_s": total, "eval_time_s": callback.eval_time, "train_steps": int(model.num_timesteps),
               "train_steps_per_s": model.num_timesteps / max(total - callback.eval_time, 1e-9)}
     return {"raw": raw, "timing": timing}
@@ -304,6 +328,18 @@ def _rates(episodes: Sequence[dict[str, Any]]) -> dict[str, Any]:
 
 
 # ---------------------------------------------------------------------- summary from the raw results
+def _with_start(run: dict[str, Any], base: dict[str, Any]) -> dict[str, Any]:
+    """A run's raw results with its step-0 point: the base agent's episodes for a run that skipped it.
+
+    A residual run with ``start_is_base`` did not evaluate before training: its actor's last
+    layer is zero, so its deterministic action is the base agent's, bit for bit
+    (``tests/test_rl_study.py`` checks that the evaluated and the skipped start agree).
+    """
+    if not run.get("start_is_base") or (run["curve"] and run["curve"][0]["steps"] == 0):
+        return run
+    return {**run, "curve": [{"steps": 0, "episodes": base["episodes"]}, *run["curve"]]}
+
+
 def aggregate(runs: list[dict[str, Any]], base: dict[str, Any]) -> dict[str, Any]:
     """Per method: the curve (seed mean, std, min, max, 95 % t interval), the seeds' finals, paired tests."""
     out: dict[str, Any] = {}
@@ -313,6 +349,8 @@ def aggregate(runs: list[dict[str, Any]], base: dict[str, Any]) -> dict[str, Any
         mine = sorted((r for r in runs if r["method"] == method), key=lambda r: r["seed"])
         if not mine:
             continue
+        start_from_base = any(r.get("start_is_base") for r in mine)
+        mine = [_with_start(r, base) for r in mine]
         steps = sorted(set.intersection(*[{p["steps"] for p in r["curve"]} for r in mine]))
         rows = []
         for s in steps:
@@ -344,6 +382,7 @@ def aggregate(runs: list[dict[str, Any]], base: dict[str, Any]) -> dict[str, Any
         seed_diffs = np.array([d.mean() for d in success_diffs])
         out[method] = {
             "seeds": [r["seed"] for r in mine], "curve": rows, "per_seed": per_seed,
+            **({"start_from_base": True} if start_from_base else {}),
             "final_vs_base": {"success_diff": float(seed_diffs.mean()),
                               "success_diff_ci95_episodes": list(paired_bootstrap(np.array(success_diffs))),
                               "success_diff_ci95_seeds": list(_t_interval(seed_diffs)),
@@ -414,14 +453,17 @@ def read_raw(raw_dir: str | Path) -> dict[str, Any]:
     manifest = json.loads(manifest_file.read_text())
     if manifest.get("format") != RAW_FORMAT:
         raise ValueError(f"{manifest_file}: raw format {manifest.get('format')!r}, this code reads {RAW_FORMAT}")
-    runs = [json.loads((raw_dir / f"{name}.json").read_text()) for name in manifest["runs"]]
+    # a study stopped before its end: the finished runs, the others listed as missing
+    runs = [json.loads((raw_dir / f"{name}.json").read_text()) for name in manifest["runs"]
+            if (raw_dir / f"{name}.json").is_file()]
+    missing = [name for name in manifest["runs"] if not (raw_dir / f"{name}.json").is_file()]
     timing_file = raw_dir / "timing.json"
     timing = json.loads(timing_file.read_text()) if timing_file.is_file() else {}
     measured_file = raw_dir / "measurements.json"
     measured = json.loads(measured_file.read_text()) if measured_file.is_file() else {}
     commentary_file = raw_dir / "commentary.md"
     return {"manifest": manifest, "timing": timing, "base": json.loads((raw_dir / "base.json").read_text()),
-            "runs": runs, "measurements": [measured[k] for k in sorted(measured)],
+            "runs": runs, "missing": missing, "measurements": [measured[k] for k in sorted(measured)],
             "commentary": commentary_file.read_text() if commentary_file.is_file() else ""}
 
 
@@ -433,7 +475,7 @@ def summary(raw: dict[str, Any]) -> dict[str, Any]:
     return {"format": RAW_FORMAT, "commit": manifest["provenance"]["commit"],
             "dirty": manifest["provenance"]["dirty"], "config_hash": manifest["config_hash"],
             "settings": manifest["settings"], "methods": manifest["methods"], "base": base, "aggregate": agg,
-            "verdicts": verdicts(agg, base)}
+            "verdicts": verdicts(agg, base), **({"missing_runs": raw["missing"]} if raw.get("missing") else {})}
 
 
 def _json(data: Any) -> str:
@@ -478,6 +520,21 @@ def plot(agg: dict[str, Any], base: dict[str, Any], path: Path, title: str) -> N
     plt.close(fig)
 
 
+def describe_ranges(ranges: dict[str, Any]) -> str:
+    """A distribution's ranges as the page says them (``ft_bias`` as its force and torque bounds)."""
+    parts = []
+    for key, (low, high) in ranges.items():
+        if key == "ft_bias":
+            parts.append(f"F/T bias up to ±{high[0]:g} N and ±{1e3 * high[3]:g} N mm per axis")
+            continue
+        label, unit, scale = RANGE_LABELS.get(key, (key, "", 1.0))
+        if key == "table_z_offset" and abs(low + high) < 1e-12:
+            parts.append(f"{label} ±{scale * high:g}{unit}")
+        else:
+            parts.append(f"{label} {scale * low:.3g}-{scale * high:.3g}{unit}")
+    return ", ".join(parts)
+
+
 def _fmt_steps(steps: int | None) -> str:
     return "never" if steps is None else f"{steps:,}"
 
@@ -508,14 +565,12 @@ def markdown(report: dict[str, Any], manifest: dict[str, Any], timing: dict[str,
         f"`python scripts/study_rl.py --render docs/{raw_dir} --docs`.",
         "",
     ]
-    ranges = s["ranges"]
+    if report.get("missing_runs"):
+        lines += [f"> **Incomplete study: these runs did not finish and are not in it: "
+                  f"{', '.join(report['missing_runs'])}.**", ""]
     lines += [
-        "**Task distribution** (light block, 76.8 mm, 0.108 kg nominal; the base agent knows only the nominal "
-        f"task): cup stiffness {ranges['cup_stiffness_scale'][0]}-{ranges['cup_stiffness_scale'][1]}x, "
-        f"table height ±{1e3 * ranges['table_z_offset'][1]:.0f} mm, block mass "
-        f"{LIGHT_MASS * ranges['mass_scale'][0]:.2f}-{LIGHT_MASS * ranges['mass_scale'][1]:.2f} kg, friction "
-        f"{ranges['friction'][0]}-{ranges['friction'][1]}, F/T bias up to ±{ranges['ft_bias'][1][0]} N and "
-        f"±{1e3 * ranges['ft_bias'][1][3]:.0f} N mm per axis, all drawn uniformly per episode.",
+        f"**Task distribution** (`{s.get('distribution', 'study')}`; light block, 76.8 mm, 0.108 kg nominal; the "
+        f"base agent knows only the nominal task): {describe_ranges(s['ranges'])}, all drawn uniformly per episode.",
         "",
         f"**Methods** run here: base agent `{s['base']}`"
         + ("; SAC from scratch (`configs/train/sac.yaml`)" if "scratch" in report["methods"] else "")
@@ -556,7 +611,9 @@ def markdown(report: dict[str, Any], manifest: dict[str, Any], timing: dict[str,
     if "residual_final_success" in v:
         lines.append(
             f"- Residual SAC starts at the base agent's level (step 0: {v['residual_start_success']:.0%}; "
-            f"identical episodes: {'yes' if v['residual_start_equals_base'] else 'NO'}) and ends at "
+            "identical episodes: " + ("by construction, not re-evaluated: the zero-initialised actor's action is "
+                                      "the base agent's" if agg["residual"].get("start_from_base") else
+                                      "yes" if v["residual_start_equals_base"] else "NO") + ") and ends at "
             f"**{v['residual_final_success']:.0%}** after {v['residual_steps']:,} steps (worst seed "
             f"{v['residual_final_min_over_seeds']:.0%}): "
             + ("above the base agent on every seed." if v["residual_every_seed_above_base"] else
@@ -677,7 +734,8 @@ def study_settings(base: str = "qp", seeds: Sequence[int] = (0, 1, 2), residual_
                    progress: bool = False, residual_config: str | None = None,
                    scratch_config: str | None = None, ray: str | None = None, n_envs: int = 1,
                    train_freq: int | None = None, gradient_steps: int | None = None,
-                   nominal_fraction: float = NOMINAL_FRACTION) -> dict[str, Any]:
+                   nominal_fraction: float = NOMINAL_FRACTION, distribution: str = "study",
+                   start_eval: bool = True) -> dict[str, Any]:
     """The study's settings (recorded in its manifest; the command line's defaults).
 
     ``ray`` None runs the runs one after the other in this process; "local" or a cluster
@@ -686,10 +744,16 @@ def study_settings(base: str = "qp", seeds: Sequence[int] = (0, 1, 2), residual_
     agent); ``train_freq`` and ``gradient_steps`` override the configs' (None keeps them):
     with ``n_envs`` envs, ``gradient_steps = n_envs`` keeps one gradient step per env step.
     ``nominal_fraction`` is the share of nominal-task episodes in the ``residual_nominal``
-    method's training (:class:`agents.rl.mixture.NominalMixture`).
+    method's training (:class:`agents.rl.mixture.NominalMixture`). ``distribution`` names the
+    task distribution (:data:`DISTRIBUTIONS`). ``start_eval`` False skips the residual runs'
+    evaluation before training: their step-0 point is then the base agent's episodes, which a
+    zero-initialised residual reproduces bit for bit (it saves one evaluation per run).
+    Without ``ray``, ``workers`` > 1 runs the runs in that many processes of this machine.
     """
     if n_envs < 1:
         raise ValueError(f"n_envs must be at least 1, got {n_envs}")
+    if distribution not in DISTRIBUTIONS:
+        raise ValueError(f"unknown distribution {distribution!r}; known: {sorted(DISTRIBUTIONS)}")
     return {
         "base": base, "seeds": list(seeds), "residual_steps": residual_steps,
         "scratch_steps": scratch_steps, "eval_every": eval_every, "eval_episodes": eval_episodes,
@@ -697,11 +761,46 @@ def study_settings(base: str = "qp", seeds: Sequence[int] = (0, 1, 2), residual_
         "nominal_episodes": nominal_episodes, "alpha": alpha, "burn_in_steps": burn_in_steps,
         "learning_starts": learning_starts, "net_arch": [int(n) for n in net_arch],
         "batch_size": batch_size, "workers": workers, "runs_dir": runs_dir, "ray": ray,
-        "progress": progress and ray is None, "ranges": STUDY_RANGES,
+        "progress": progress and ray is None and (workers or 1) == 1, "distribution": distribution,
+        "ranges": DISTRIBUTIONS[distribution], "start_eval": start_eval,
         "residual_config": residual_config, "scratch_config": scratch_config,
         "n_envs": n_envs, "train_freq": train_freq, "gradient_steps": gradient_steps,
         "nominal_fraction": nominal_fraction,
     }
+
+
+def _backend(settings: dict[str, Any]) -> str:
+    """Where the runs ran, for the manifest and the page."""
+    if settings["ray"] is None and (settings["workers"] or 1) > 1:
+        return f"processes ({settings['workers']})"
+    return describe(settings["ray"], settings["workers"])
+
+
+def _job_steps(job: dict[str, Any]) -> int:
+    """A job's training env steps (its share of the progress bar; the base agent trains none)."""
+    s = job["settings"]
+    if job["method"] == "base":
+        return 0
+    return s["residual_steps"] if job["method"] in RESIDUAL_METHODS else s["scratch_steps"]
+
+
+def _run_processes(jobs: Sequence[dict[str, Any]], workers: int, finished: Callable[[dict[str, Any]], None],
+                   weights: Sequence[int]) -> None:
+    """:func:`run_job` for every job in ``workers`` fresh processes of this machine (spawned), a bar over them.
+
+    Each run is a function of its job alone, so the results are those of the serial study.
+    """
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    from tqdm import tqdm
+
+    context = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool, \
+            tqdm(total=sum(weights), desc=f"RL study [processes ({workers})]", unit="step", dynamic_ncols=True) as bar:
+        futures = {pool.submit(run_job, job): weight for job, weight in zip(jobs, weights, strict=True)}
+        for future in as_completed(futures):
+            finished(future.result())
+            bar.update(futures[future])
 
 
 def run_study(settings: dict[str, Any], out: str | Path, methods: Sequence[str] = DEFAULT_METHODS,
@@ -728,14 +827,15 @@ def run_study(settings: dict[str, Any], out: str | Path, methods: Sequence[str] 
     manifest = {
         "format": RAW_FORMAT, "provenance": record, "config_hash": config_hash(settings, methods),
         "settings": hashed_settings(settings), "methods": list(methods),
-        "runtime": {"workers": settings["workers"], "backend": describe(settings["ray"], settings["workers"])},
+        "runtime": {"workers": settings["workers"], "backend": _backend(settings)},
         "runs": [f"{j['method']}_s{j['seed']}" for j in jobs], "command": command, "notes": list(notes),
         "started": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
         "machine": {"cpus": multiprocessing.cpu_count(), "python": platform.python_version()},
     }
     (raw_dir / "manifest.json").write_text(_json(manifest))
     jobs.sort(key=lambda j: -(settings["scratch_steps"] if j["method"] == "scratch" else settings["residual_steps"]))
-    jobs.append({"settings": settings, "method": "base", "seed": None})
+    # the base agent first: a study stopped early still has what its finished runs are compared with
+    jobs.insert(0, {"settings": settings, "method": "base", "seed": None})
     start = time.perf_counter()
     timing: dict[str, Any] = {"load_average_start": list(os.getloadavg()), "runs": {}}
 
@@ -746,8 +846,11 @@ def run_study(settings: dict[str, Any], out: str | Path, methods: Sequence[str] 
         timing["runs"][name] = result["timing"]
         print(f"done: {name} in {result['timing']['time_s'] / 60:.1f} min", flush=True)
 
-    run_tasks(run_job, jobs, ray=settings["ray"], workers=settings["workers"], desc="RL study", unit="run",
-              on_result=lambda _, result: finished(result))
+    if settings["ray"] is None and (settings["workers"] or 1) > 1:
+        _run_processes(jobs, settings["workers"], finished, weights=[_job_steps(j) for j in jobs])
+    else:
+        run_tasks(run_job, jobs, ray=settings["ray"], workers=settings["workers"], desc="RL study", unit="run",
+                  on_result=lambda _, result: finished(result))
     timing["wall_time_s"] = time.perf_counter() - start
     timing["load_average_end"] = list(os.getloadavg())
     (raw_dir / "timing.json").write_text(_json(timing))

@@ -9,6 +9,7 @@ Examples::
 
     python scripts/study_rl.py                      # base qp (the paper's agent)
     python scripts/study_rl.py --base scripted --ray --workers 2   # on a Ray started here, 2 CPUs
+    python scripts/study_rl.py --base qp_robust --distribution low_friction --workers 2   # 2 local processes
     python scripts/study_rl.py --ray HEAD:6379                     # on a running Ray cluster
     python scripts/study_rl.py --render docs/rl_study_raw --docs   # regenerate docs/ from the raw results
 """
@@ -22,6 +23,7 @@ from pathlib import Path
 
 from agents.experiments.rl_study import (
     DEFAULT_METHODS,
+    DISTRIBUTIONS,
     EVAL_SEED,
     METHODS,
     NOMINAL_FRACTION,
@@ -30,6 +32,7 @@ from agents.experiments.rl_study import (
     run_study,
     study_settings,
 )
+from agents.registry import BASE_AGENTS
 from suction_gym.cli import UsageError, run
 from suction_gym.evaluation.parallel import ray_available
 
@@ -41,7 +44,12 @@ def parser() -> argparse.ArgumentParser:
     """The command line's options."""
     p = argparse.ArgumentParser(prog="study_rl", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--base", default="qp", choices=["qp", "scripted"], help="the base agent")
+    p.add_argument("--base", default="qp", choices=list(BASE_AGENTS), help="the base agent")
+    p.add_argument("--distribution", default="study", choices=sorted(DISTRIBUTIONS),
+                   help="the task distribution of training and evaluation (agents.experiments.rl_study.DISTRIBUTIONS)")
+    p.add_argument("--no-start-eval", action="store_true",
+                   help="do not evaluate the residual runs before training: their step-0 point is the base agent's "
+                        "episodes, which the zero-initialised residual reproduces bit for bit (saves an evaluation)")
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     p.add_argument("--residual-steps", type=int, default=12_000)
     p.add_argument("--scratch-steps", type=int, default=36_000)
@@ -70,7 +78,8 @@ def parser() -> argparse.ArgumentParser:
                         "this machine; with ADDRESS (HOST:PORT or auto), on that running cluster. Same results as "
                         "without")
     p.add_argument("--workers", type=int, default=None,
-                   help="with --ray (local): the local Ray's CPUs, one run each (default: all of this machine's)")
+                   help="with --ray (local): the local Ray's CPUs, one run each (default: all of this machine's); "
+                        "without --ray: that many processes of this machine, one run each (default 1: serial)")
     where = p.add_mutually_exclusive_group()
     where.add_argument("--out", default=None, help="folder of rl_study.{json,md,png} (default outputs/rl_study)")
     where.add_argument("--docs", action="store_true",
@@ -105,9 +114,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         raise UsageError(f"--nominal-fraction must be in [0, 1), got {args.nominal_fraction}")
     if args.n_envs < 1:
         raise UsageError(f"--n-envs must be at least 1, got {args.n_envs}")
-    if args.workers is not None and args.ray != "local":
-        raise UsageError("--workers sets the CPUs of a local Ray: use it with --ray alone (without --ray the runs "
-                         "run one after the other in this process)")
+    if args.workers is not None and args.ray not in (None, "local"):
+        raise UsageError("--workers sets the CPUs of a local Ray or the number of local processes: a Ray cluster "
+                         f"({args.ray}) has its own")
     if args.workers is not None and args.workers < 1:
         raise UsageError(f"--workers must be at least 1, got {args.workers}")
     if args.ray is not None and not ray_available():
@@ -119,7 +128,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         learning_starts=args.learning_starts, net_arch=net_arch, batch_size=args.batch_size, workers=args.workers,
         runs_dir=args.runs_dir, progress=args.progress, residual_config=args.residual_config,
         scratch_config=args.scratch_config, ray=args.ray, n_envs=args.n_envs, train_freq=args.train_freq,
-        gradient_steps=args.gradient_steps, nominal_fraction=args.nominal_fraction)
+        gradient_steps=args.gradient_steps, nominal_fraction=args.nominal_fraction,
+        distribution=args.distribution, start_eval=not args.no_start_eval)
     command = " ".join(argv if argv is not None else sys.argv[1:])
     try:
         files = run_study(settings, out, args.methods, args.note, command, allow_dirty=args.allow_dirty)
