@@ -833,7 +833,8 @@ def run_study(settings: dict[str, Any], out: str | Path, methods: Sequence[str] 
         "machine": {"cpus": multiprocessing.cpu_count(), "python": platform.python_version()},
     }
     (raw_dir / "manifest.json").write_text(_json(manifest))
-    jobs.sort(key=lambda j: -(settings["scratch_steps"] if j["method"] == "scratch" else settings["residual_steps"]))
+    # the longest runs first; among equal ones seed by seed, so that a study stopped early has every method
+    jobs.sort(key=lambda j: (-_job_steps(j), settings["seeds"].index(j["seed"])))
     # the base agent first: a study stopped early still has what its finished runs are compared with
     jobs.insert(0, {"settings": settings, "method": "base", "seed": None})
     start = time.perf_counter()
