@@ -178,3 +178,12 @@ def test_the_study_takes_the_robust_agent_as_its_base(capsys: pytest.CaptureFixt
     assert study_rl.parser().parse_args(["--base", "qp_robust"]).base == "qp_robust"
     assert study_rl.cli(["--workers", "2", "--ray", "auto"]) == 2
     assert "--workers" in capsys.readouterr().err
+
+
+def test_the_base_agent_alone_on_a_distribution(tmp_path: Path) -> None:
+    assert study_rl.main(["--base", "scripted", "--base-only", "--distribution", "low_friction", "--eval-episodes", "2",
+                          "--nominal-episodes", "1", "--allow-dirty", "--out", str(tmp_path / "o")]) == 0
+    report = json.loads((tmp_path / "o/rl_study.json").read_text())
+    assert report["methods"] == [] and report["aggregate"] == {} and report["base"]["distribution"]["episodes"] == 2
+    assert report["settings"]["ranges"]["friction"] == [0.2, 0.5]
+    assert "friction 0.2-0.5" in (tmp_path / "o/rl_study.md").read_text()

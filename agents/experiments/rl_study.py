@@ -807,6 +807,7 @@ def run_study(settings: dict[str, Any], out: str | Path, methods: Sequence[str] 
               notes: Sequence[str] = (), command: str = "", allow_dirty: bool = False) -> list[Path]:
     """Every run of the study and the base agent into ``out``: raw results, then the summary and page.
 
+    No ``methods`` runs the base agent alone (its page: the base on the distribution and nominally).
     Checks the checkout and records its commit and the configs' hash before any run
     (:func:`provenance`); writes ``out/rl_study_raw/`` as each run finishes and
     :func:`render` s ``rl_study.{json,md,png}`` from it at the end. Returns the files written.
@@ -814,7 +815,7 @@ def run_study(settings: dict[str, Any], out: str | Path, methods: Sequence[str] 
     from agents.rl.residual import make_base_agent
 
     unknown = sorted(set(methods) - set(METHODS))
-    if unknown or not methods:
+    if unknown:
         raise ValueError(f"methods must be some of {list(METHODS)}, got {list(methods)}")
     record = provenance(allow_dirty)
     make_base_agent(settings["base"])  # fail now, with the clear message, if the base is missing

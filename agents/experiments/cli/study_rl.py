@@ -71,6 +71,8 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--scratch-config", default=None, help="from-scratch SAC config (configs/train/sac.yaml)")
     p.add_argument("--methods", nargs="+", default=list(DEFAULT_METHODS), choices=list(METHODS),
                    help="residual_nominal: residual SAC trained on a mixture that keeps the nominal task")
+    p.add_argument("--base-only", action="store_true",
+                   help="run the base agent alone on the distribution and the nominal task (no training runs)")
     p.add_argument("--nominal-fraction", type=float, default=NOMINAL_FRACTION,
                    help="share of nominal episodes in residual_nominal's training")
     p.add_argument("--ray", nargs="?", const="local", default=None, metavar="ADDRESS",
@@ -132,7 +134,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         distribution=args.distribution, start_eval=not args.no_start_eval)
     command = " ".join(argv if argv is not None else sys.argv[1:])
     try:
-        files = run_study(settings, out, args.methods, args.note, command, allow_dirty=args.allow_dirty)
+        files = run_study(settings, out, [] if args.base_only else args.methods, args.note, command,
+                          allow_dirty=args.allow_dirty)
     except DirtyTreeError as error:
         raise UsageError(str(error)) from error
     print((out / "rl_study.md").read_text())
