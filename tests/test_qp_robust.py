@@ -48,10 +48,14 @@ def test_the_robust_preset_moves_only_named_switches_off_the_paper() -> None:
     assert paper.displacement_step is None and paper.displacement_step_relaxation == ()
     assert paper.max_goal_step_deg == 1.0, "the paper's reference: 1 deg per step"
     assert QPAgentConfig().tare == "none" and load_agent_config("qp_robust").tare == "free_space"
+    robust_est, paper_est = load_agent_config("qp_robust").estimator, QPAgentConfig().estimator
+    assert {f for f in robust_est.__dataclass_fields__
+            if getattr(robust_est, f) != getattr(paper_est, f)} == {"start_height", "pad_range"}
+    assert paper_est.start_height == "none", "the paper's estimator believes the nominal top"
     qp = load_agent_config("qp")
     assert dataclasses.replace(qp.controller, friction=None) == paper and qp.controller.friction == 1.0, \
         "the qp preset is the paper's agent: only the paper's friction of 1.0 written out"
-    assert qp.tare == "none"
+    assert qp.tare == "none" and qp.estimator == paper_est
 
 
 @pytest.mark.slow
@@ -143,3 +147,78 @@ def test_the_robust_agent_reaches_targets_and_survives_table_errors(target: floa
                            perturbation=perturbation)
     assert info["is_success"] and info["failure"] is None and info["sealed"], info["failure_reasons"]
     assert abs(np.rad2deg(info["object_angle"]) - target) <= 3.0
+
+
+# ---------------------------------------------------------------- the block top's height from the start (item 3)
+def test_the_table_share_is_the_middle_of_what_the_tolerances_allow() -> None:
+    from agents.qp.agent import table_share
+
+    table, no_pad, pad = (-0.003, 0.003), (0.0, 0.0), (0.0, 0.008)
+    assert table_share(0.002, table, no_pad) == pytest.approx(0.002), "no pad: the table is all of it"
+    assert table_share(0.005, table, no_pad) == pytest.approx(0.003), "within the table's range"
+    assert table_share(-0.005, table, no_pad) == pytest.approx(-0.003)
+    assert table_share(-0.0025, table, pad) == pytest.approx(-0.0025), "the top below: no pad can explain it"
+    assert table_share(0.009, table, pad) == pytest.approx(0.001), "above the thickest pad: the table is high"
+    assert table_share(0.003, table, pad) == 0.0, "a pad explains it: the table stays where it was believed"
+    assert table_share(0.02, table, pad) == pytest.approx(0.003) and table_share(-0.01, table, pad) == -0.003
+
+
+def _first_act(agent: QPAgent, **env_kwargs) -> QPAgent:
+    env = gym.make(ENV_ID, **env_kwargs)
+    obs, _ = env.reset(seed=0)
+    agent.reset(env)
+    agent.act(obs)
+    env.close()
+    return agent
+
+
+@pytest.mark.parametrize("env_kwargs, top", [
+    ({"task": "heavy", "perturbation": {"table_z_offset": 0.0025}}, 0.0025),
+    ({"task": "heavy", "perturbation": {"table_z_offset": -0.002}}, -0.002),
+    ({"task": "heavy", "perturbation": {"pad_thickness": 0.004}}, 0.004),
+    ({"task": "light", "perturbation": {}}, 0.0),
+    # the instant start puts the wrist at the believed start (as the real env's reset does): the force differs instead
+    ({"task": "light", "perturbation": {"table_z_offset": 0.0015}, "start": {"procedure": "instant"}}, 0.0015),
+])
+def test_the_start_says_where_the_block_top_is(env_kwargs: dict, top: float) -> None:
+    """The wrist's pose and the F/T at the first observation put the top within 0.5 mm of the truth (pad included)."""
+    agent = _first_act(make_agent("qp_robust", calibration=QUIET, estimator={"pad_range": [0.0, 0.0]}), **env_kwargs)
+    assert agent.effector_qp.start_offset == pytest.approx(top, abs=5e-4)
+    table = float(np.clip(agent.effector_qp.start_offset, -0.003, 0.003))
+    if abs(table) <= 5e-4:
+        table = 0.0  # within the start's resolution: the believed table stands
+    assert agent.info["table_offset"] == pytest.approx(table), "no pad told: the table takes it, within its range"
+    paper = _first_act(QPAgent(calibration=QUIET), **env_kwargs)
+    assert paper.effector_qp.start_offset is None and paper.info["table_offset"] == 0.0, "the paper's: the nominal top"
+
+
+@pytest.mark.slow
+def test_the_heavy_block_on_a_high_table_overshoots_unless_the_start_height_is_believed() -> None:
+    """Table +2.5 mm: believing the nominal table the heavy block ends ~3 deg past 60; the start's: within 1.5."""
+    kwargs = {"task": "heavy", "perturbation": {"table_z_offset": 0.0025}}
+    info, agent = _episode(make_agent("qp_robust", calibration=QUIET, estimator={"pad_range": [0.0, 0.0]}), **kwargs)
+    assert info["is_success"] and abs(np.rad2deg(info["object_angle"]) - 60.0) <= 1.5, np.rad2deg(info["object_angle"])
+    assert agent.info["table_offset"] == pytest.approx(0.0025, abs=5e-4)
+    info, agent = _episode(make_agent("qp_robust", calibration=QUIET, estimator={"start_height": "none"}), **kwargs)
+    assert np.rad2deg(info["object_angle"]) - 60.0 > 2.5, "the nominal table's belief overshoots"
+    assert agent.info["table_offset"] == 0.0
+
+
+@pytest.mark.slow
+def test_the_robust_preset_believes_the_start_on_the_heavy_suites_overshoot() -> None:
+    """Robust suite, heavy, seed 28 (table +2.1 mm, pad 7.1 mm): the preset succeeds; the nominal top's belief fails."""
+    from agents.experiments.robust import make_env, robust_suite
+
+    heavy = {s.name: s for s in robust_suite()}["heavy"]
+    for overrides, success in (({}, True), ({"estimator": {"start_height": "none"}}, False)):
+        env = make_env(heavy)
+        obs, info = env.reset(seed=28)
+        agent = make_agent("qp_robust", calibration=QUIET, **overrides)
+        agent.reset(env)
+        terminated = truncated = False
+        while not (terminated or truncated):
+            obs, _, terminated, truncated, info = env.step(agent.act(obs))
+        env.close()
+        assert info["is_success"] == success, (overrides, np.rad2deg(info["object_angle"]), info["failure_reasons"])
+        if not success:
+            assert info["failure_reasons"] == ["off_target"] and np.rad2deg(info["object_angle"]) > 63.0

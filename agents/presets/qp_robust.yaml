@@ -17,3 +17,7 @@ controller:
   preload_displacement_step: [0.001, 0.03]  # m, rad: looser on the flat block, which both bottom edges hold
   max_goal_step_deg: 2.0     # eq. 1's goal clipped at 2 deg per step (the paper's 1): catch up after the preload
   displacement_step_relaxation: [3.0, 10.0]  # all else infeasible: widen that bound, rather than hold for good
+estimator:
+  start_height: table        # where the wrist stopped at the preload, against the believed top, says how high the
+                             # block's top is: the table's share (the rest a pad) believed from the first observation
+  pad_range: [0.0, 0.008]    # m: the pad the rig may have (the paper's 8 mm foam); the table within +-3 mm

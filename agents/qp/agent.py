@@ -92,6 +92,22 @@ def split_calibration(calibration: CalibrationSource) -> tuple[CalibrationDatase
                     f"got {type(calibration).__name__}")
 
 
+def table_share(offset: float, table_range: tuple[float, float], pad_range: tuple[float, float]) -> float:
+    """The table's share of the block top's height ``offset`` over the believed one (m).
+
+    The start measures table plus pad: the table is believed where it was unless that
+    cannot be: the table nearest the believed one (0) within ``table_range`` that a pad
+    within ``pad_range`` completes to ``offset``, or the nearest end of ``table_range``
+    when none does. A top below the believed one lowers the table (a pad cannot); one
+    above it raises the table only beyond the thickest pad.
+    """
+    low = max(table_range[0], offset - pad_range[1])
+    high = min(table_range[1], offset - pad_range[0])
+    if low > high:
+        return table_range[1] if offset - pad_range[1] > table_range[1] else table_range[0]
+    return min(max(0.0, low), high)
+
+
 class SuctionCupQP(EffectorQP):
     """The paper's agent with the suction cup: cup-model estimator (Sec. 5) and the seal's control QP (Sec. 6)."""
 
@@ -107,6 +123,7 @@ class SuctionCupQP(EffectorQP):
             raise ConfigError("qp agent kernels 'compiled' needs numba, which is not installed (pip install numba)")
         if config.kernels != "numpy" and step_kernels.COMPILED and fused_supports(config):
             self.fused = FusedCupStep(self.estimator, self.controller, model, config)
+        self.start_offset: float | None = None  # the block top's height over the believed one at the start, m
 
     def reset(self, task: Task) -> None:
         self.estimator.reset(0.0)
@@ -114,12 +131,29 @@ class SuctionCupQP(EffectorQP):
         if self.fused is not None:
             self.fused.model = self.model
             self.fused.reset()
+        self.start_offset = None
 
     def estimate(self, wrist_position: Array, wrist_rotation: Array, reading: Array) -> Estimate:
         cfg = self.config
+        if self.start_offset is None and cfg.estimator.start_height != "none":
+            self._believe_start_height(wrist_position, wrist_rotation, reading)
+        wrist_position = self.estimator.believed_wrist(wrist_position)  # a table believed off: seen from the nominal
         if self.fused is not None:
             return self.fused.estimate(wrist_position, wrist_rotation, reading)
         return self.estimator.update(wrist_position, wrist_rotation, reading, self.model, cfg.backend, cfg.fallback)
+
+    def _believe_start_height(self, wrist_position: Array, wrist_rotation: Array, reading: Array) -> None:
+        """At the first observation: where the block's top is, from the wrist's pose and the F/T (the rig's own)."""
+        offset = self.estimator.start_offset(wrist_position, wrist_rotation, reading, self.model)
+        self.start_offset = offset
+        cfg = self.config.estimator
+        if cfg.start_height == "table":
+            table = table_share(offset, cfg.table_range, cfg.pad_range)
+            # within the start's resolution the believed table stands; a pad is left to the estimated contact offset
+            self.estimator.table_offset = table if abs(table) > cfg.start_resolution else 0.0
+        else:  # "contact": all of it the lip's offset, where the estimated contact offset starts
+            limit = cfg.max_contact_offset
+            self.estimator.contact_offset = min(max(offset, -limit), limit)
 
     def plan(self, estimate: Estimate, reference: float) -> ControlPlan:
         cfg = self.config
@@ -141,6 +175,8 @@ class SuctionCupQP(EffectorQP):
         est = estimate.result
         return {
             "estimated_contact_offset": estimate.state.contact_offset,
+            "start_offset": self.start_offset,
+            "table_offset": self.estimator.table_offset,
             "estimated_displacement": estimate.state.X,
             "measured_displacement": estimate.measured_displacement,
             "contact_wrench": estimate.wrench,

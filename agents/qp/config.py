@@ -17,6 +17,8 @@ AGENT_PRESETS = ("agents", "presets")
 DEFAULT_PRESET = "qp"
 #: Backends: the fast path, and cvxpy solvers through ``prob.solve``.
 BACKENDS = ("daqp", "clarabel", "cvxopt", "osqp")
+#: What the estimator makes of the block top's height at the start (``EstimatorConfig.start_height``).
+START_HEIGHTS = ("none", "table", "contact")
 
 
 @dataclass(frozen=True)
@@ -67,6 +69,20 @@ class EstimatorConfig:
         estimate_contact_offset: also estimate the contact frame's offset along the
             face normal (Sec. 3.3: contact locations are estimated), within
             ``max_contact_offset`` (m); ``offset_regularization`` (J/m^2) weighs its change.
+        start_height: what the estimator makes of where the block's top is at the start
+            (:meth:`agents.qp.estimator.TiltEstimator.start_offset`: the wrist's pose and
+            the F/T reading at the first observation against the believed geometry and the
+            cup model's displacement for that reading): ``"none"`` (the believed top, the
+            paper's choice), ``"table"`` (the table is higher than believed: the pivot edge
+            and the block move with it; a pad is left to the estimated contact offset) or
+            ``"contact"`` (all of it the lip's offset, where the estimated contact offset
+            starts). The start sees only the sum of table and pad: with ``"table"``, the
+            table's share is the one nearest the believed table that the rig's tolerances
+            allow, the table within ``table_range`` and a pad within ``pad_range`` (m)
+            (:func:`agents.qp.agent.table_share`; ``pad_range (0, 0)`` gives the table all
+            of it, within its range), and a share within ``start_resolution`` (m, the
+            start's own error: the cup's compression at the preload is known only as well
+            as its stiffness) leaves the believed table.
     """
 
     regularization: tuple[float, ...] = (1e-4, 1e-4, 1e-4, 1e-4, 1e-4, 1e-4)
@@ -78,6 +94,10 @@ class EstimatorConfig:
     estimate_contact_offset: bool = True
     max_contact_offset: float = 0.012
     offset_regularization: float = 10.0
+    start_height: str = "none"
+    table_range: tuple[float, float] = (-0.003, 0.003)
+    pad_range: tuple[float, float] = (0.0, 0.0)
+    start_resolution: float = 0.0005
 
 
 @dataclass(frozen=True)
@@ -281,6 +301,15 @@ class QPAgentConfig:
         if self.estimator.linearise_at not in ("measured", "predicted"):
             raise ConfigError(f"estimator.linearise_at must be 'measured' or 'predicted', "
                               f"got {self.estimator.linearise_at!r}")
+        if self.estimator.start_height not in START_HEIGHTS:
+            raise ConfigError(f"estimator.start_height must be one of {START_HEIGHTS}, "
+                              f"got {self.estimator.start_height!r}")
+        if not self.estimator.start_resolution >= 0.0:
+            raise ConfigError(f"estimator.start_resolution must be >= 0, got {self.estimator.start_resolution}")
+        for name in ("table_range", "pad_range"):
+            low, high = getattr(self.estimator, name)
+            if not low <= high:
+                raise ConfigError(f"estimator.{name} must be (low, high) with low <= high, got ({low}, {high})")
         if self.estimator.slope not in ("jacobian", "stiffness"):
             raise ConfigError(f"estimator.slope must be 'jacobian' or 'stiffness', got {self.estimator.slope!r}")
         if self.controller.linearise_at not in ("shared", "estimate"):

@@ -98,14 +98,26 @@ class TiltEstimator:
         self.qp = CompiledQP(self.problem, {"v": v, "offset_rate": d})
         self.angle = 0.0
         self.contact_offset = 0.0
+        self.table_offset = 0.0  # the table's height over the believed one, m (start_height: table)
         self._energy_row = kinematics.potential_energy_row()
         self._previous_wrist: tuple[Array, Array] | None = None
 
-    def reset(self, angle: float = 0.0, contact_offset: float = 0.0) -> None:
-        """Start a new episode from a known tilt (the block rests flat) and contact location."""
+    def reset(self, angle: float = 0.0, contact_offset: float = 0.0, table_offset: float = 0.0) -> None:
+        """Start a new episode from a known tilt (the block rests flat), contact location and table height."""
         self.angle = float(angle)
         self.contact_offset = float(contact_offset)
+        self.table_offset = float(table_offset)
         self._previous_wrist = None
+
+    def believed_wrist(self, wrist_position: Array) -> Array:
+        """The wrist seen from the nominal table: a table h higher is the nominal one under a wrist h lower.
+
+        The caller passes the wrist through this before :meth:`update` (the agent's step,
+        numpy or compiled), so that every geometry is the nominal table's.
+        """
+        if not self.table_offset:
+            return wrist_position
+        return wrist_position - np.array([0.0, 0.0, self.table_offset])
 
     def update(self, wrist_position: Array, wrist_rotation: Array, reading: Array, model, backend: str = "daqp",
                fallback: str | None = None) -> Estimate:
@@ -156,6 +168,23 @@ class TiltEstimator:
         s = kin.state(self.angle, wrist_position, wrist_rotation, self.contact_offset)
         W = tool_wrench_to_contact(reading, s.X, kin.tool_from_rigid_end)
         return Estimate(self.angle, s, W, X_m, local, result)
+
+    def start_offset(self, wrist_position: Array, wrist_rotation: Array, reading: Array, model) -> float:
+        """How far the block's top lies above the believed one, from the wrist's pose and the F/T at the start (m).
+
+        The block rests flat. The believed geometry puts the lip on the nominal top; the cup
+        model gives the displacement ``X_m`` that carries the measured wrench. The offset
+        along the face's outward normal that makes the believed geometry's displacement
+        ``X`` agree with ``X_m`` (least squares along ``dX/d(offset)``) is where the top
+        really is: a table higher than believed, or a pad, moves it up. On the simulated
+        rig the wrist stopped where the F/T read the preload; on one that moves to the
+        believed start the reading differs instead: the same information either way.
+        """
+        s = self.kin.state(0.0, wrist_position, wrist_rotation, 0.0)
+        W = tool_wrench_to_contact(reading, s.X, self.kin.tool_from_rigid_end)
+        X_m = model.displacement(W)
+        column, _ = self.kin.offset_column(s)
+        return float(column[:3] @ (X_m[:3] - s.X[:3]) / (column[:3] @ column[:3]))
 
     def _measured_displacement(self, W: Array, X_pred: Array, model, local: LocalCupModel | None) -> Array:
         """The cup's displacement for the measured wrench W, near the predicted one."""
