@@ -205,20 +205,11 @@ def test_the_heavy_block_on_a_high_table_overshoots_unless_the_start_height_is_b
 
 
 @pytest.mark.slow
-def test_the_robust_preset_believes_the_start_on_the_heavy_suites_overshoot() -> None:
-    """Robust suite, heavy, seed 28 (table +2.1 mm, pad 7.1 mm): the preset succeeds; the nominal top's belief fails."""
-    from agents.experiments.robust import make_env, robust_suite
-
-    heavy = {s.name: s for s in robust_suite()}["heavy"]
-    for overrides, success in (({}, True), ({"estimator": {"start_height": "none"}}, False)):
-        env = make_env(heavy)
-        obs, info = env.reset(seed=28)
-        agent = make_agent("qp_robust", calibration=QUIET, **overrides)
-        agent.reset(env)
-        terminated = truncated = False
-        while not (terminated or truncated):
-            obs, _, terminated, truncated, info = env.step(agent.act(obs))
-        env.close()
-        assert info["is_success"] == success, (overrides, np.rad2deg(info["object_angle"]), info["failure_reasons"])
-        if not success:
-            assert info["failure_reasons"] == ["off_target"] and np.rad2deg(info["object_angle"]) > 63.0
+def test_the_robust_preset_believes_a_low_table_from_the_start() -> None:
+    """Table -2.5 mm: no pad can put the top below the believed one; the preset lowers the table, ends near 60 deg."""
+    kwargs = {"task": "heavy", "perturbation": {"table_z_offset": -0.0025}}
+    info, agent = _episode(make_agent("qp_robust", calibration=QUIET), **kwargs)
+    assert info["is_success"] and abs(np.rad2deg(info["object_angle"]) - 60.0) <= 1.5, np.rad2deg(info["object_angle"])
+    assert agent.info["table_offset"] == pytest.approx(-0.0025, abs=5e-4)
+    info, agent = _episode(make_agent("qp_robust", calibration=QUIET, estimator={"start_height": "none"}), **kwargs)
+    assert np.rad2deg(info["object_angle"]) < 59.0, "the nominal table's belief stops short"
