@@ -23,7 +23,10 @@ Times are the thread's CPU time (``time.thread_time``): waiting for a core share
 other processes is not counted; cache and memory contention still is. Each repeat
 prints its ratios; the summary gives the median and the range over repeats.
 
-    python scripts/bench_env.py [--steps 400] [--repeats 5] [--timestep 0.001 ...]
+``--cup-law PATH ...`` adds the preset's task with other cup laws to the throughput
+table (e.g. a refitted law beside the committed one, in the same run).
+
+    python scripts/bench_env.py [--steps 400] [--repeats 5] [--timestep 0.001 ...] [--cup-law PATH ...]
 """
 
 from __future__ import annotations
@@ -143,6 +146,8 @@ def main() -> None:
     parser.add_argument("--timestep", type=float, nargs="*", default=[],
                         help="further physics timesteps (s) whose throughput to measure beside the preset's")
     parser.add_argument("--no-pusher", action="store_true", help="leave out Gymnasium's Pusher-v5")
+    parser.add_argument("--cup-law", type=str, nargs="*", default=[], metavar="PATH",
+                        help="further cup-law JSON files whose throughput to measure beside the committed law's")
     args = parser.parse_args()
 
     rng = np.random.default_rng(0)
@@ -153,6 +158,8 @@ def main() -> None:
     for dt in args.timestep:
         config = _config(args, dt)
         envs[f"BlockTilt-v0 dt {dt * 1e3:g} ms"] = gym.make("suction_gym/BlockTilt-v0", task=config).unwrapped
+    for path in args.cup_law:  # the same task with another cup law: its cost beside the committed one
+        envs[f"BlockTilt-v0 law {path}"] = gym.make("suction_gym/BlockTilt-v0", task=preset, cup_law=path).unwrapped
     pusher_actions = None
     if not args.no_pusher:
         pusher = gym.make("Pusher-v5").unwrapped

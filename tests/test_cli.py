@@ -113,6 +113,7 @@ def test_calibrate_and_fit_user_errors_are_one_line(capsys: pytest.CaptureFixtur
     assert "missing.json" in _error_line(capsys, fit_cup_law.cli, ["--data", str(tmp_path / "missing.json"),
                                                                    "--dry-run"])
     assert "--holdout" in _error_line(capsys, fit_cup_law.cli, ["--holdout", "1.5", "--dry-run"])
+    assert "--torque-weight" in _error_line(capsys, fit_cup_law.cli, ["--torque-weight", "0", "--dry-run"])
     assert not list(tmp_path.iterdir())
 
 

@@ -23,12 +23,12 @@ JOINTS = ("cup_sx", "cup_sy", "cup_sz", "cup_ax", "cup_ay", "cup_az")
 #: measured forces (as before the rig's share was separated: forces no worse).
 RAW_FORCE_BOUNDS = {"Fx": 0.45, "Fy": 0.40, "Fz": 0.22}
 #: Stated bounds against the wrenches less the rig's share (docs/cup_law.md): per-axis
-#: NRMSE, their mean, and the torques' RMSE in N·mm. The hold-outs reach Tx 0.46/0.48,
-#: Ty 0.55/0.60, 3.1–3.8 N·mm (random / compression levels); the law without rig terms
+#: NRMSE, their mean, and the torques' RMSE in N·mm. The hold-outs reach Tx 0.456/0.475,
+#: Ty 0.552/0.595, 3.1–3.8 N·mm (random / compression levels); the law without rig terms
 #: was at 9.6 and 16.9 N·mm.
-BIAS_REMOVED_BOUNDS = {"Fx": 0.42, "Fy": 0.38, "Fz": 0.20, "Tx": 0.50, "Ty": 0.62, "Tz": 0.40}
+BIAS_REMOVED_BOUNDS = {"Fx": 0.42, "Fy": 0.38, "Fz": 0.20, "Tx": 0.48, "Ty": 0.60, "Tz": 0.40}
 BIAS_REMOVED_MEAN_BOUND = 0.42
-TORQUE_RMSE_BOUND = 4.0  # N·mm, Tx and Ty
+TORQUE_RMSE_BOUND = 3.8  # N·mm, Tx and Ty
 
 
 @pytest.fixture(scope="module")
@@ -263,6 +263,13 @@ def test_reproduces_the_real_data(law: CupLaw) -> None:
         assert law_mean < np.mean(list(scores["global affine"].values())) - 0.1
         for axis in ("Fx", "Fy", "Fz"):
             assert record["nrmse_raw"]["tendon law"][axis] < RAW_FORCE_BOUNDS[axis]
+        # the session-aware comparison: the law explains the torques better than a k-NN whose
+        # neighbours come from other sessions, and such a k-NN finds nothing left in its residual
+        others = scores["k-NN (k=30), other sessions"]
+        residual_others = scores["law + k-NN of its residual, other sessions"]
+        for axis in ("Tx", "Ty"):
+            assert scores["tendon law"][axis] < others[axis] - 0.05, f"{split} {axis}"
+            assert residual_others[axis] > scores["tendon law"][axis] - 0.01, f"{split} {axis}"
 
 
 @requires_data

@@ -83,6 +83,28 @@ def test_rig_bias_rejects_bad_records() -> None:
         rig.remove(np.zeros((6, 5)))
 
 
+def test_knn_can_keep_its_neighbours_out_of_the_query_session() -> None:
+    """The session-aware k-NN: neighbours from other sessions only, so a session's own bias stays unseen."""
+    from suction_gym.sim.cup_law_fit import knn_local_linear
+
+    rng = np.random.default_rng(3)
+    group = np.repeat(np.arange(4), 100)
+    X = np.zeros((400, 6))
+    X[:, 2] = group + rng.uniform(0.0, 1.0, 400)  # each session sweeps its own compressions, as the rig did
+    bias = np.array([0.0, 0.0, 0.0, 5.0])[group]  # session 3 reads 5 more, whatever the pose
+    W = np.column_stack([2.0 * X[:, 2] + bias])
+    train, test = np.arange(0, 400, 2), np.arange(1, 400, 2)
+    shared = knn_local_linear(X[train], W[train], X[test], k=30)
+    apart = knn_local_linear(X[train], W[train], X[test], k=30, group_train=group[train], group_test=group[test])
+    in_three = group[test] == 3
+    assert np.median(shared[in_three, 0] - (W[test][in_three, 0] - 5.0)) > 4.0  # same-session neighbours carry it
+    assert np.abs(np.median(apart[in_three, 0] - (W[test][in_three, 0] - 5.0))) < 0.5  # other sessions' do not
+    with pytest.raises(ValueError, match="both"):
+        knn_local_linear(X[train], W[train], X[test], group_train=group[train])
+    with pytest.raises(ValueError, match="outside group"):
+        knn_local_linear(X[:40], W[:40], X[40:42], k=30, group_train=np.arange(40) % 2, group_test=np.ones(2))
+
+
 requires_data = pytest.mark.skipif(
     default_real_data_path() is None, reason="real cup data not on this machine"
 )

@@ -14,7 +14,7 @@ package ships (``suction_gym/sim/cup_law_params.json``), and ``--out`` naming th
 without ``--ship`` is refused.
 
     python scripts/fit_cup_law.py [--data PATH] [--out PATH | --ship] [--budget 28] [--compare-previous]
-                                  [--dry-run]
+                                  [--torque-weight 1] [--dry-run]
 """
 
 from __future__ import annotations
@@ -51,6 +51,8 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--holdout", type=float, default=0.2, help="hold-out fraction")
     p.add_argument("--compare-previous", action="store_true",
                    help="also score the previous procedure (no rig terms, the previous basis)")
+    p.add_argument("--torque-weight", type=float, default=1.0,
+                   help="weight of Tx and Ty in the fit, times their bias-free spread's (default 1)")
     p.add_argument("--dry-run", action="store_true", help="print the tables, write nothing")
     return p
 
@@ -62,6 +64,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         raise UsageError(f"--budget must be at least 1, got {args.budget}")
     if not 0.0 < args.holdout < 1.0:
         raise UsageError(f"--holdout must be a fraction in (0, 1), got {args.holdout}")
+    if not args.torque_weight > 0.0:
+        raise UsageError(f"--torque-weight must be positive, got {args.torque_weight}")
     path = args.data or default_real_data_path()
     if path is None:
         raise UsageError(f"{real_data_missing_message()}; or pass --data FILE")
@@ -75,7 +79,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         "data_source": dataset.metadata.get("source", "unknown"),
         "data_sha256": hashlib.sha256(Path(path).read_bytes()).hexdigest(),
     }
-    report = fit_cup_law(X, W, args.budget, args.holdout, args.seed, record, args.compare_previous)
+    report = fit_cup_law(X, W, args.budget, args.holdout, args.seed, record, args.compare_previous,
+                         args.torque_weight)
     torsion, torsion_se, torsion_n = report.torsion
     print(f"{report.samples} samples from {path}, {report.rig.sessions} sessions")
     print(f"torsion from {torsion_n} near-straight twisted samples (one intercept per session): "

@@ -364,22 +364,46 @@ def _affine(X_train, W_train, X_test) -> NDArray[np.float64]:
 def knn_local_linear(
     X_train: NDArray[np.float64], W_train: NDArray[np.float64], X_test: NDArray[np.float64],
     k: int = 30, ridge: float = 0.1,
+    group_train: NDArray[np.int64] | None = None, group_test: NDArray[np.int64] | None = None,
 ) -> NDArray[np.float64]:
     """A local k-NN baseline: affine least squares on the k nearest training samples, at each query.
 
     Neighbours by Euclidean distance with each axis divided by its training std; the
     slope has a small ridge (in those units) so a neighbourhood of pure translations
     stays well posed. Not passive, not conservative, not simulable: a yardstick.
+
+    With ``group_train`` and ``group_test`` (e.g. each sample's recording session) a
+    query's neighbours come only from other groups: what a model of the pose alone can
+    know, without the session-specific response that neighbours sharing a session carry.
     """
+    if (group_train is None) != (group_test is None):
+        raise ValueError("pass both group_train and group_test, or neither")
     scale = X_train.std(axis=0)
     scale[scale == 0.0] = 1.0
     train, test = X_train / scale, X_test / scale
     k = min(k, len(train))
-    _, neighbours = cKDTree(train).query(test, k=k)
+    tree = cKDTree(train)
+    if group_train is None:
+        _, found = tree.query(test, k=k)
+        neighbours = list(np.atleast_2d(found))
+    else:
+        group_train, group_test = np.asarray(group_train), np.asarray(group_test)
+        neighbours = []
+        for point, group in zip(test, group_test, strict=True):
+            if np.count_nonzero(group_train != group) < k:
+                raise ValueError(f"fewer than {k} training samples outside group {group}")
+            want = 4 * k  # widen the search until k neighbours from other groups are found
+            while True:
+                _, near = tree.query(point, k=min(want, len(train)))
+                near = near[group_train[near] != group]
+                if len(near) >= k:
+                    break
+                want *= 4
+            neighbours.append(near[:k])
     regular = ridge * np.eye(7)
     regular[0, 0] = 0.0
     predicted = np.empty((len(test), W_train.shape[1]))
-    for i, rows in enumerate(np.atleast_2d(neighbours)):
+    for i, rows in enumerate(neighbours):
         design = np.hstack([np.ones((k, 1)), train[rows] - test[i]])
         coef = np.linalg.solve(design.T @ design + regular, design.T @ W_train[rows])
         predicted[i] = coef[0]
@@ -426,6 +450,12 @@ def coupling_asymmetry(X: NDArray[np.float64], W: NDArray[np.float64]) -> list[t
         K = -coef[1:].T
         rows.append((low, high, int(here.sum()), np.array([K[4, 0], K[0, 4], K[3, 1], K[1, 3]])))
     return rows
+
+
+#: Row names of the session-aware comparison (:func:`_score_split`).
+KNN_OTHER_SESSIONS = "k-NN (k=30), other sessions"
+LAW_PLUS_RESIDUAL_KNN = "law + k-NN of its residual"
+LAW_PLUS_RESIDUAL_KNN_OTHER = "law + k-NN of its residual, other sessions"
 
 
 @dataclass(frozen=True)
@@ -491,8 +521,9 @@ def _score_split(
     name: str, X: NDArray[np.float64], W: NDArray[np.float64], q: NDArray[np.float64],
     session: NDArray[np.int64], train: NDArray[np.int64], test: NDArray[np.int64],
     torsion: float, budget: int, compare_previous: bool, torsion_previous: float = 0.0,
+    weight: NDArray[np.float64] | None = None,
 ) -> tuple[SplitScore, int]:
-    scale = bias_free_scale(X[train], W[train], session[train])
+    scale = bias_free_scale(X[train], W[train], session[train]) * (1.0 if weight is None else weight)
     fit = fit_law(q[train], W[train], torsion, budget, session=session[train], scale=scale)
     law = to_cup_law(fit, {})
     check = _Problem(q[test], W[test], fit.terms, torsion).predict(fit)
@@ -505,14 +536,24 @@ def _score_split(
         "global affine": (_affine(X[train], W[train], X[test]), _affine(X[train], cup[train], X[test])),
         "k-NN (k=30)": (knn_local_linear(X[train], W[train], X[test]), knn_local_linear(X[train], cup[train], X[test])),
     }
+    others = {"group_train": session[train], "group_test": session[test]}  # neighbours from other sessions only
+    predictions[KNN_OTHER_SESSIONS] = (knn_local_linear(X[train], W[train], X[test], **others),
+                                       knn_local_linear(X[train], cup[train], X[test], **others))
     if compare_previous:
         previous_fit = fit_law(q[train], W[train], torsion_previous, budget, shapes=PREVIOUS_SHAPES)
         previous = to_cup_law(previous_fit, {}).contact_wrench(X[test])
         predictions["previous law (no rig terms)"] = (previous, previous)
     mine = law.contact_wrench(X[test])
     predictions["tendon law"] = (mine, mine)
+    # what a pose model could still add to the law: a k-NN fit of the law's residual (cup's share)
+    residual = cup[train] - law.contact_wrench(X[train])
+    diagnostics = {
+        LAW_PLUS_RESIDUAL_KNN: mine + knn_local_linear(X[train], residual, X[test]),
+        LAW_PLUS_RESIDUAL_KNN_OTHER: mine + knn_local_linear(X[train], residual, X[test], **others),
+    }
     raw = {method: nrmse(pred[0], W[test]) for method, pred in predictions.items()}
     raw["tendon law + rig"] = nrmse(mine + share[test], W[test])
+    predictions.update({method: (pred, pred) for method, pred in diagnostics.items()})
     removed = {method: nrmse(pred[1], cup[test]) for method, pred in predictions.items()}
     rmse = {
         method: np.sqrt(np.mean((pred[1] - cup[test]) ** 2, axis=0)) * UNIT_SCALE
@@ -524,7 +565,7 @@ def _score_split(
 
 def fit_cup_law(X: NDArray[np.float64], W: NDArray[np.float64], budget: int = 28, holdout: float = 0.2,
                 seed: int = 0, record: dict[str, Any] | None = None,
-                compare_previous: bool = False) -> CupLawFitReport:
+                compare_previous: bool = False, torque_weight: float = 1.0) -> CupLawFitReport:
     """Fit the law and the rig's share to real samples (displacements ``X``, wrenches ``W``, SI, file order).
 
     Scores the procedure on a random hold-out (``holdout`` of the samples, ``seed``)
@@ -532,8 +573,12 @@ def fit_cup_law(X: NDArray[np.float64], W: NDArray[np.float64], budget: int = 28
     against them less the rig's share fitted on the training part, beside a global
     affine fit and a local k-NN fit (and, with ``compare_previous``, the previous
     procedure: no rig terms, ``PREVIOUS_SHAPES``); then refits on every sample. ``record`` (e.g. the command and
-    the data file's name and hash) leads the law's metadata.
+    the data file's name and hash) leads the law's metadata. ``torque_weight`` multiplies the weight of
+    Tx and Ty in the fit (1: each axis by its bias-free spread).
     """
+    if not (np.isfinite(torque_weight) and torque_weight > 0.0):
+        raise ValueError(f"torque_weight must be a positive number, got {torque_weight}")
+    weight = np.array([1.0, 1.0, 1.0, torque_weight, torque_weight, 1.0])
     q = displacement_to_joints(X, CUP_NEUTRAL_LENGTH)
     tau = joint_forces_from_wrench(q, W)
     # In equilibrium qfrc_passive = J^T W: compressing the cup (sz < 0) must push (Fz > 0).
@@ -550,10 +595,10 @@ def fit_cup_law(X: NDArray[np.float64], W: NDArray[np.float64], budget: int = 28
         ("levels", "every 3rd compression level held out", level_split(X)),
     ):
         splits[key], count = _score_split(name, X, W, q, session, train, test, torsion, budget, compare_previous,
-                                          torsion_previous)
+                                          torsion_previous, weight)
         tendons = max(tendons, count)
 
-    fit_all = fit_law(q, W, torsion, budget, session=session, scale=bias_free_scale(X, W, session))
+    fit_all = fit_law(q, W, torsion, budget, session=session, scale=bias_free_scale(X, W, session) * weight)
     provisional = to_cup_law(fit_all, {})
     rig = RigBias.from_sessions(session, fit_all.offsets, fit_all.lever)
     all_nrmse = nrmse(provisional.contact_wrench(X), rig.remove(W))
@@ -587,6 +632,7 @@ def fit_cup_law(X: NDArray[np.float64], W: NDArray[np.float64], budget: int = 28
         "fit": "convex least squares in wrench space, measured = law + rig (per-session offsets on Fx Fy Tx Ty "
         "Tz, torque-reference lever), axes scaled by their std less the neutral checks' session offsets, "
         f"k >= 0, PSD linear part, ridge 1e-5, pruned to <= {budget} dead-band tendons; cvxpy + Clarabel",
+        **({"torque_weight": torque_weight} if torque_weight != 1.0 else {}),
         "torsion_estimate": {
             "stiffness": round(torsion, 5),
             "stderr": round(torsion_se, 5),
