@@ -17,6 +17,7 @@ fallback; both paths see exactly the same problem.
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 
@@ -128,6 +129,9 @@ class CompiledQP:
         for name, var in self.variables.items():
             col = prog.var_id_to_col[var.id]
             self._var_cols[name] = (int(col), int(col + var.size), var.shape)
+        # the variables as views of DAQP's solution (a new array per solve): vectors as slices, others reshaped
+        self._var_views = [(name, slice(start, stop), None if len(shape) == 1 else shape)
+                           for name, (start, stop, shape) in self._var_cols.items()]
         self._sense = np.concatenate([np.full(self.n_eq, _EQUALITY, dtype=np.int32),
                                       np.full(self.n_in, _INEQUALITY, dtype=np.int32)])
         self._upper = np.zeros(m)
@@ -160,6 +164,10 @@ class CompiledQP:
     def parameter_vector(self) -> NDArray[np.float64]:
         """The parameter vector the QP data are built from (written in place by the step kernels)."""
         return self._param_vec
+
+    def daqp_problem(self) -> tuple[NDArray[np.float64], ...]:
+        """``daqp.solve``'s arguments ``(H, f, A, upper, lower, sense)`` as the last DAQP solve had them (views)."""
+        return self._P, self._q_head, self._A, self._upper, self._lower, self._sense
 
     def mark_assigned(self, params: list[cp.Parameter]) -> None:
         """Record that ``params`` were written straight into :attr:`parameter_vector`."""
@@ -249,11 +257,17 @@ class CompiledQP:
             kwargs["primal_start"] = self.last_x
         x, fval, flag, info = daqp.solve(P, q, A, upper, lower, self._sense, **kwargs)
         elapsed = time.perf_counter() - start
-        ok = flag in _DAQP_OK and bool(np.all(np.isfinite(x)))
+        if self.kernels:  # x . x is finite iff every entry is (up to an overflow at |x| > 1e154: a failure anyway)
+            ok = flag in _DAQP_OK and math.isfinite(x @ x)
+            values = {name: x[part] if shape is None else x[part].reshape(shape, order="F")
+                      for name, part, shape in self._var_views} if ok else None
+        else:
+            ok = flag in _DAQP_OK and bool(np.all(np.isfinite(x)))
+            values = self._split(x) if ok else None
         if ok:
             self.last_x = x
         return QPResult(
-            values=self._split(x) if ok else None,
+            values=values,
             status="optimal" if ok else f"daqp_exitflag_{flag}",
             ok=ok,
             backend="daqp",
