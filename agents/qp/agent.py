@@ -232,6 +232,8 @@ class QPAgent:
         self.tared = False
         self._model_key: tuple[Any, ...] | None = None
         self._compiled_key: tuple[Any, ...] | None = None
+        self._compiled_step = False
+        self._action_scale = np.ones(6)
 
     @property
     def estimator(self) -> Any:
@@ -280,6 +282,9 @@ class QPAgent:
         elif isinstance(self.effector_qp, SuctionCupQP):
             self.effector_qp.model = self.model
         self.effector_qp.reset(task)
+        # the compiled step's plumbing: the wrist's rotation by a kernel, the unit action by min/max (as np.clip)
+        self._compiled_step = getattr(self.effector_qp, "fused", None) is not None
+        self._action_scale = np.asarray(task.action_scale, dtype=np.float64)
 
     def _load_model(self, task: Task) -> None:
         """The cup model from the given calibration data, or the config's (once per data set)."""
@@ -303,7 +308,11 @@ class QPAgent:
         start = time.perf_counter()
         obs = np.asarray(obs, dtype=np.float64)
         wrist_position = obs[OBS_SLICES["wrist_pos"]]
-        wrist_rotation = quat_to_matrix(obs[OBS_SLICES["wrist_quat"]])
+        if self._compiled_step:
+            wrist_rotation = np.empty((3, 3))
+            step_kernels.quat_to_matrix(obs[OBS_SLICES["wrist_quat"]], wrist_rotation)
+        else:
+            wrist_rotation = quat_to_matrix(obs[OBS_SLICES["wrist_quat"]])
         reading = obs[OBS_SLICES["wrench"]] - self._tare
         reference = float(obs[OBS_SLICES["reference"]][0])
         estimate = effector_qp.estimate(wrist_position, wrist_rotation, reading)
@@ -312,6 +321,8 @@ class QPAgent:
         if plan.velocity is None:
             action = np.zeros(6, dtype=np.float32)  # the safe hold
             self.failures += 1
+        elif self._compiled_step:
+            action = np.minimum(np.maximum(plan.velocity[6:12] / self._action_scale, -1.0), 1.0).astype(np.float32)
         else:
             action = np.clip(plan.velocity[6:12] / np.asarray(self.task.action_scale), -1.0, 1.0).astype(np.float32)
         end = time.perf_counter()

@@ -142,11 +142,19 @@ class CompiledQP:
         #: scipy's sparse product and numpy's scatter (same sums in the same order); see :meth:`use_kernels`
         self.kernels = False
         tensor = self._tensor
+        # the compiled path writes A row-major (what DAQP reads without a copy) and b apart: Ab's F-order entry
+        # r = i + m j goes to A[i, j] (target 2, entry i n + j) or, for j = n, to b[i] (target 3)
+        in_ab = row_target == 2
+        i, j = row_flat[in_ab] % m, row_flat[in_ab] // m
+        row_target[in_ab] = np.where(j < n, 2, 3)
+        row_flat[in_ab] = np.where(j < n, i * n + j, i)
+        self._A_rows = np.zeros((m, n))
+        self._b_rows = np.zeros(m)
         self._kernel_args = (tensor.data.astype(np.float64), tensor.indices.astype(np.int64),
                              tensor.indptr.astype(np.int64), self._param_vec, row_target, row_flat,
-                             self._P.reshape(-1, order="F"), self._q, self._Ab.reshape(-1, order="F"), self._upper,
-                             self._lower, self.n_eq)
-        self._q_head, self._A = self._q[:-1], self._Ab[:, :-1]
+                             self._P.reshape(-1, order="F"), self._q, self._A_rows.reshape(-1), self._b_rows,
+                             self._upper, self._lower, self.n_eq)
+        self._q_head = self._q[:-1]
         #: ids of the Parameters given a value (the values themselves live in the parameter vector)
         self._assigned: set[int] = set()
 
@@ -167,7 +175,8 @@ class CompiledQP:
 
     def daqp_problem(self) -> tuple[NDArray[np.float64], ...]:
         """``daqp.solve``'s arguments ``(H, f, A, upper, lower, sense)`` as the last DAQP solve had them (views)."""
-        return self._P, self._q_head, self._A, self._upper, self._lower, self._sense
+        A = self._A_rows if self.kernels else self._Ab[:, :-1]
+        return self._P, self._q_head, A, self._upper, self._lower, self._sense
 
     def mark_assigned(self, params: list[cp.Parameter]) -> None:
         """Record that ``params`` were written straight into :attr:`parameter_vector`."""
@@ -216,11 +225,12 @@ class CompiledQP:
             raise ValueError(f"parameters without a value: {missing}")
         if self.kernels:  # DAQP's bounds too
             step_kernels.qp_matrices(*self._kernel_args)
+            A, b = self._A_rows, self._b_rows
         else:
             values = self._tensor @ self._param_vec
             for flat, rows, part in self._targets:
                 flat[rows] = values[part]
-        A, b = self._Ab[:, :-1], self._Ab[:, -1]
+            A, b = self._Ab[:, :-1], self._Ab[:, -1]
         e = self.n_eq
         return self._P, self._q[:-1], A[:e], b[:e], A[e:], b[e:]
 
@@ -243,8 +253,8 @@ class CompiledQP:
         start = time.perf_counter()
         upper, lower = self._upper, self._lower
         if self.kernels and len(self._assigned) == len(self._param_slices):
-            step_kernels.qp_matrices(*self._kernel_args)  # P, q, A|b and DAQP's bounds in one call
-            P, q, A = self._P, self._q_head, self._A
+            step_kernels.qp_matrices(*self._kernel_args)  # P, q, A, b and DAQP's bounds in one call
+            P, q, A = self._P, self._q_head, self._A_rows
         else:
             P, q, A_eq, b_eq, A_in, b_in = self.matrices()
             A = self._Ab[:, :-1]

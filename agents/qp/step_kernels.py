@@ -160,6 +160,16 @@ def _put(vec: Array, at: int, M: Array) -> None:
             vec[at + i + rows * j] = M[i, j]
 
 
+@_njit(cache=True, nogil=True)
+def quat_to_matrix(q: Array, out: Array) -> None:
+    """:func:`suction_gym.mechanics.rotations.quat_to_matrix` of q (w, x, y, z) into out (3, 3)."""
+    w, x, y, z = q[0], q[1], q[2], q[3]
+    s = 2.0 / (w * w + x * x + y * y + z * z)
+    out[0, 0], out[0, 1], out[0, 2] = 1.0 - s * (y * y + z * z), s * (x * y - w * z), s * (x * z + w * y)
+    out[1, 0], out[1, 1], out[1, 2] = s * (x * y + w * z), 1.0 - s * (x * x + z * z), s * (y * z - w * x)
+    out[2, 0], out[2, 1], out[2, 2] = s * (x * z - w * y), s * (y * z + w * x), 1.0 - s * (x * x + y * y)
+
+
 # ------------------------------------------------------------------ kinematics
 @_njit(cache=True, nogil=True)
 def wrist_twist(position: Array, rotation: Array, new_position: Array, new_rotation: Array, out: Array) -> None:
@@ -487,11 +497,11 @@ def controller_parameters(state: Array, W: Array, L: Array, slope: Array, weight
 # ------------------------------------------------------------------ the QP data
 @_njit(cache=True, nogil=True)
 def qp_matrices(data: Array, indices: IntArray, indptr: IntArray, vec: Array, target: IntArray, flat: IntArray,
-                P: Array, q: Array, Ab: Array, upper: Array, lower: Array, n_eq: int) -> None:
-    """The sparse map (CSR) from the parameter vector into the flat dense P, q, A|b, then DAQP's bounds.
+                P: Array, q: Array, A: Array, b: Array, upper: Array, lower: Array, n_eq: int) -> None:
+    """The sparse map (CSR) from the parameter vector into the dense QP data, then DAQP's bounds.
 
-    Row r of the map goes to entry ``flat[r]`` of P (``target[r]`` 0), q (1) or A|b (2), as
-    :meth:`agents.qp.fast_qp.CompiledQP.matrices` scatters it; b is A|b's last column.
+    Row r of the map goes to entry ``flat[r]`` of the flat P (``target[r]`` 0, column-major), q (1),
+    the flat row-major A (2) or b (3), as :meth:`agents.qp.fast_qp.CompiledQP.matrices` scatters it.
     """
     for r in range(indptr.size - 1):
         t = 0.0
@@ -502,11 +512,11 @@ def qp_matrices(data: Array, indices: IntArray, indptr: IntArray, vec: Array, ta
             P[flat[r]] = t
         elif which == 1:
             q[flat[r]] = t
+        elif which == 2:
+            A[flat[r]] = t
         else:
-            Ab[flat[r]] = t
-    m = upper.size
-    b = Ab.size - m
-    for i in range(m):
-        lower[i] = -Ab[b + i]
+            b[flat[r]] = t
+    for i in range(b.size):
+        lower[i] = -b[i]
         if i < n_eq:
-            upper[i] = -Ab[b + i]
+            upper[i] = -b[i]
