@@ -14,8 +14,8 @@ repeats, and on all wrenches, so that both search spaces hold about n distinct p
 file is on this machine, else the synthetic law. Every timed call gets a fresh query (a
 displacement and a wrench drawn near the data), so the model's last-query cache never hits.
 Old and new calls are timed in interleaved rounds, so that a change in the machine's load
-hits both; medians over ``--repeats`` calls each. The machine is shared: ratios hold better
-than times.
+hits both; medians of the calling thread's CPU time over ``--repeats`` calls each. The machine
+is shared: ratios hold better than times.
 
 Example::
 
@@ -62,12 +62,12 @@ def bench_dataset(n: int, seed: int) -> CalibrationDataset:
 
 
 def interleaved_medians(calls: dict[str, Callable[[int], object]], repeats: int, rounds: int = 10) -> dict[str, float]:
-    """Median wall time in µs of each ``call(i)``, i = 0..repeats-1, timed in interleaved rounds."""
+    """Median CPU time (this thread's) in µs of each ``call(i)``, i = 0..repeats-1, timed in interleaved rounds."""
     for call in calls.values():  # warm-up (and, for the compiled path, loading or compiling the kernels)
         for i in range(min(50, repeats)):
             call(i)
     times = {name: np.empty(repeats) for name in calls}
-    clock = time.perf_counter
+    clock = time.thread_time_ns  # CPU time: a shared machine's other processes do not count (about 1 µs per read)
     bounds = np.linspace(0, repeats, rounds + 1).astype(int)
     for start, stop in zip(bounds[:-1], bounds[1:], strict=True):
         for name, call in calls.items():
@@ -76,7 +76,7 @@ def interleaved_medians(calls: dict[str, Callable[[int], object]], repeats: int,
                 begin = clock()
                 call(i)
                 out[i] = clock() - begin
-    return {name: float(np.median(values) * 1e6) for name, values in times.items()}
+    return {name: float(np.median(values) / 1e3) for name, values in times.items()}
 
 
 def bench_size(n: int, repeats: int, seed: int) -> dict[str, tuple[float, float]]:

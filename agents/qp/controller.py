@@ -18,6 +18,7 @@ Written once in cvxpy with Parameters (DPP) and compiled once per episode.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import cvxpy as cp
@@ -73,7 +74,7 @@ class ContactSchedule:
     def threshold(self, angle: float) -> float:
         """Eq. 10's normal-force threshold at a tilt angle."""
         c = self.config
-        return c.late_normal_force if angle >= np.deg2rad(c.late_angle_deg) else c.normal_force
+        return c.late_normal_force if angle >= math.radians(c.late_angle_deg) else c.normal_force  # = np.deg2rad
 
 
 class TiltController(ContactSchedule):
