@@ -282,7 +282,7 @@ class QPAgent:
         elif isinstance(self.effector_qp, SuctionCupQP):
             self.effector_qp.model = self.model
         self.effector_qp.reset(task)
-        # the compiled step's plumbing: the wrist's rotation by a kernel, the unit action by min/max (as np.clip)
+        # the compiled step's plumbing: the wrist's rotation and the unit action by kernels (as numpy's)
         self._compiled_step = getattr(self.effector_qp, "fused", None) is not None
         self._action_scale = np.asarray(task.action_scale, dtype=np.float64)
 
@@ -322,7 +322,8 @@ class QPAgent:
             action = np.zeros(6, dtype=np.float32)  # the safe hold
             self.failures += 1
         elif self._compiled_step:
-            action = np.minimum(np.maximum(plan.velocity[6:12] / self._action_scale, -1.0), 1.0).astype(np.float32)
+            action = np.empty(6, dtype=np.float32)
+            step_kernels.unit_action(plan.velocity, self._action_scale, action)
         else:
             action = np.clip(plan.velocity[6:12] / np.asarray(self.task.action_scale), -1.0, 1.0).astype(np.float32)
         end = time.perf_counter()

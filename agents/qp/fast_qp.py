@@ -17,7 +17,6 @@ fallback; both paths see exactly the same problem.
 
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import dataclass, field
 
@@ -267,8 +266,8 @@ class CompiledQP:
             kwargs["primal_start"] = self.last_x
         x, fval, flag, info = daqp.solve(P, q, A, upper, lower, self._sense, **kwargs)
         elapsed = time.perf_counter() - start
-        if self.kernels:  # x . x is finite iff every entry is (up to an overflow at |x| > 1e154: a failure anyway)
-            ok = flag in _DAQP_OK and math.isfinite(x @ x)
+        if self.kernels:
+            ok = flag in _DAQP_OK and step_kernels.all_finite(x)
             values = {name: x[part] if shape is None else x[part].reshape(shape, order="F")
                       for name, part, shape in self._var_views} if ok else None
         else:

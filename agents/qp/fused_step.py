@@ -111,7 +111,8 @@ class FusedCupStep:
         state, W, geometry, vec = self._state, self._W, self.geometry, qp.parameter_vector
         limit = cfg.max_contact_offset if cfg.estimate_contact_offset else 0.0
         result = None
-        for _ in range(max(1, cfg.iterations)):
+        iterations = max(1, cfg.iterations)
+        for iteration in range(iterations):
             k.observe(geometry, est.angle, est.contact_offset, wrist_position, wrist_rotation, reading, state, W)
             X = state[k.X_AT:]
             if cfg.linearise_at == "predicted":
@@ -135,7 +136,8 @@ class FusedCupStep:
             rate = float(result.values["v"][4])
             est.angle = min(max(est.angle + rate, 0.0), est.max_angle)
             est.contact_offset = min(max(est.contact_offset + float(result.values["offset_rate"]), -limit), limit)
-            v_r[:] = 0.0  # further iterations relinearise at the new estimate and current wrist
+            if iteration + 1 < iterations:
+                v_r[:] = 0.0  # further iterations relinearise at the new estimate and current wrist
         final = np.empty(k.STATE_SIZE + 6)
         k.observe(geometry, est.angle, est.contact_offset, wrist_position, wrist_rotation, reading,
                   final[:k.STATE_SIZE], final[k.STATE_SIZE:])

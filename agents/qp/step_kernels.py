@@ -494,6 +494,22 @@ def controller_parameters(state: Array, W: Array, L: Array, slope: Array, weight
         vec[at[14]] = 0.0
 
 
+@_njit(cache=True, nogil=True)
+def all_finite(x: Array) -> bool:
+    """Whether every entry of x is finite (``np.all(np.isfinite(x))`` in one call)."""
+    for value in x:
+        if not math.isfinite(value):
+            return False
+    return True
+
+
+@_njit(cache=True, nogil=True)
+def unit_action(velocity: Array, scale: Array, out: Array) -> None:
+    """The wrist's twist over the action scale, clipped to [-1, 1], into out (float32, as ``np.clip`` and astype)."""
+    for i in range(6):
+        out[i] = min(max(velocity[6 + i] / scale[i], -1.0), 1.0)
+
+
 # ------------------------------------------------------------------ the QP data
 @_njit(cache=True, nogil=True)
 def qp_matrices(data: Array, indices: IntArray, indptr: IntArray, vec: Array, target: IntArray, flat: IntArray,
