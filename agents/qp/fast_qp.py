@@ -12,7 +12,9 @@ map once (``prob.get_problem_data``), keeps only the tensor rows that parameters
 touch, and per solve does one sparse matrix-vector product into preallocated dense
 arrays and one call of the dense active-set solver DAQP. The same problem can still
 be solved through ``prob.solve`` (Clarabel, CVXOPT, OSQP) for cross-checks and as a
-fallback; both paths see exactly the same problem.
+fallback; both paths see exactly the same problem. With :meth:`CompiledQP.use_kernels` the
+product and scatter are one compiled call (:func:`agents.qp.step_kernels.qp_matrices`), and the
+QP agent's compiled step writes the parameters in place (:attr:`CompiledQP.parameter_vector`).
 """
 
 from __future__ import annotations
