@@ -127,11 +127,11 @@ def test_qp_data_kernel_builds_the_scipy_data(dataset) -> None:
     env.close()
 
 
-def _episode_pair(preset: str, task: str, seed: int) -> tuple[list[dict], list[dict]]:
+def _episode_pair(preset: str, task: str, seed: int, **overrides) -> tuple[list[dict], list[dict]]:
     """One closed loop on the compiled step, its observations replayed through the numpy path: both infos."""
     env = gym.make(ENV_ID, task=task)
-    fused = QPAgent(preset, kernels="compiled", **QUIET)
-    reference = QPAgent(preset, kernels="numpy", **QUIET)
+    fused = QPAgent(preset, kernels="compiled", **QUIET, **overrides)
+    reference = QPAgent(preset, kernels="numpy", **QUIET, **overrides)
     obs, _ = env.reset(seed=seed)
     fused.reset(env)
     assert fused.effector_qp.fused is not None
@@ -154,12 +154,17 @@ def _episode_pair(preset: str, task: str, seed: int) -> tuple[list[dict], list[d
 
 
 @needs_numba
-@pytest.mark.parametrize("preset, task", [("qp", "light"), ("qp", "heavy"), ("qp_robust", "light"),
-                                          ("qp_robust", "heavy")])
-def test_whole_episodes_plan_what_the_numpy_path_plans(dataset, preset: str, task: str) -> None:
+@pytest.mark.parametrize("preset, task, overrides", [
+    ("qp", "light", {}), ("qp", "heavy", {}), ("qp_robust", "light", {}), ("qp_robust", "heavy", {}),
+    # the other branches of the compiled step: eq. 15's rotation back, the controller's own linearisation,
+    # the estimator linearised at the measured displacement on the raw slope, two iterations
+    ("qp", "light", {"controller": {"rotation_gain": 0.5, "linearise_at": "estimate"}}),
+    ("qp", "light", {"estimator": {"linearise_at": "measured", "slope": "jacobian", "iterations": 2}}),
+], ids=["qp-light", "qp-heavy", "robust-light", "robust-heavy", "rotation-gain", "measured-jacobian"])
+def test_whole_episodes_plan_what_the_numpy_path_plans(dataset, preset: str, task: str, overrides: dict) -> None:
     """Every step's estimate, plan, forces and degradation agree with the numpy path to 1e-9."""
-    fused, reference = _episode_pair(preset, task, seed=0)
-    assert len(fused) >= 20
+    fused, reference = _episode_pair(preset, task, seed=0, **overrides)
+    assert len(fused) >= 10  # (the measured-jacobian variant's episode ends after 11)
     for step, (a, b) in enumerate(zip(fused, reference, strict=True)):
         for key in ("degradation", "hold", "controller_status", "estimator_status", "goal", "normal_threshold"):
             assert a[key] == b[key] or (isinstance(a[key], float) and abs(a[key] - b[key]) <= 1e-9), (step, key)

@@ -25,12 +25,10 @@ from agents.qp.config import QPAgentConfig
 from agents.qp.controller import ControlPlan, TiltController
 from agents.qp.estimator import Estimate, TiltEstimator
 from agents.qp.kinematics import BlockState
-from agents.qp.local_model import LocalCupModel
+from agents.qp.local_model import EIG_FLOOR, LENGTH, LocalCupModel
 from suction_gym.mechanics.rotations import matrix_to_rotvec
 
 Array = NDArray[np.float64]
-#: :func:`agents.qp.local_model.linearise`'s defaults, which both QPs use.
-_LENGTH, _EIG_FLOOR = 0.01, 0.05
 
 
 def supports(config: QPAgentConfig) -> bool:
@@ -95,7 +93,7 @@ class FusedCupStep:
         """(slope, L, G, Hessian) of the local cup model at x (fresh arrays)."""
         slope = self._slope(x)
         out = np.empty((3, 6, 6))
-        k.linearise(slope, x, _LENGTH, _EIG_FLOOR, out[0], out[1], out[2])
+        k.linearise(slope, x, LENGTH, EIG_FLOOR, out[0], out[1], out[2])  # both QPs' linearise()
         return slope, out[0], out[1], out[2]
 
     def estimate(self, wrist_position: Array, wrist_rotation: Array, reading: Array) -> Estimate:

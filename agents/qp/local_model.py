@@ -30,6 +30,8 @@ Array = NDArray[np.float64]
 
 #: Slopes available for eq. 14.
 SLOPES = ("jacobian", "stiffness")
+#: :func:`linearise`'s defaults: m per rad making rotations commensurate, the smallest eigenvalue kept (relative).
+LENGTH, EIG_FLOOR = 0.01, 0.05
 
 
 def twist_from_displacement(X: Array) -> Array:
@@ -62,8 +64,8 @@ class LocalCupModel:
     wrench: Array | None = None  # the model's wrench at X, when asked for
 
 
-def linearise(model, X: Array, slope: str = "stiffness", length: float = 0.01,
-              eig_floor: float = 0.05, with_wrench: bool = False) -> LocalCupModel:
+def linearise(model, X: Array, slope: str = "stiffness", length: float = LENGTH,
+              eig_floor: float = EIG_FLOOR, with_wrench: bool = False) -> LocalCupModel:
     """Linearise the cup model at X (see the module docstring).
 
     Args:
