@@ -190,4 +190,9 @@ def test_kernels_setting_is_checked_and_numpy_keeps_the_numpy_path(dataset) -> N
     auto = QPAgent(**QUIET)
     auto.reset(env)
     assert (auto.effector_qp.fused is not None) == k.COMPILED
+    newton = QPAgent(estimator={"inverse": "newton"}, **QUIET)  # not covered: auto keeps the numpy path
+    newton.reset(env)
+    assert newton.effector_qp.fused is None
+    with pytest.raises(ConfigError, match="newton"):
+        QPAgent(kernels="compiled", estimator={"inverse": "newton"}, **QUIET).reset(env)
     env.close()

@@ -121,6 +121,8 @@ class SuctionCupQP(EffectorQP):
         self.fused: FusedCupStep | None = None
         if config.kernels == "compiled" and not step_kernels.COMPILED:
             raise ConfigError("qp agent kernels 'compiled' needs numba, which is not installed (pip install numba)")
+        if config.kernels == "compiled" and not fused_supports(config):
+            raise ConfigError("qp agent kernels 'compiled' does not cover estimator.inverse 'newton' (use 'auto')")
         if config.kernels != "numpy" and step_kernels.COMPILED and fused_supports(config):
             self.fused = FusedCupStep(self.estimator, self.controller, model, config)
         self.start_offset: float | None = None  # the block top's height over the believed one at the start, m
