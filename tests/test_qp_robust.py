@@ -42,7 +42,7 @@ def test_the_robust_preset_moves_only_named_switches_off_the_paper() -> None:
     changed = {f for f in robust.__dataclass_fields__ if getattr(robust, f) != getattr(paper, f)}
     assert changed == {"friction", "friction_margin", "normal_force", "late_normal_force", "threshold_relaxation",
                        "step_fractions", "preload_weight", "displacement_step", "preload_displacement_step",
-                       "max_goal_step_deg", "displacement_step_relaxation"}
+                       "max_goal_step_deg", "displacement_step_relaxation", "cone_slack_weight"}
     assert paper.threshold_relaxation == () and paper.step_fractions == () and paper.preload_weight is None
     assert paper.cone_slack_weight is None and paper.friction_margin == 0.0, "the paper's choices are the defaults"
     assert paper.displacement_step is None and paper.displacement_step_relaxation == ()
@@ -213,3 +213,29 @@ def test_the_robust_preset_believes_a_low_table_from_the_start() -> None:
     assert agent.info["table_offset"] == pytest.approx(-0.0025, abs=5e-4)
     info, agent = _episode(make_agent("qp_robust", calibration=QUIET, estimator={"start_height": "none"}), **kwargs)
     assert np.rad2deg(info["object_angle"]) < 59.0, "the nominal table's belief stops short"
+
+
+@pytest.mark.slow
+def test_the_softened_cones_free_the_heavy_block_held_at_eight_degrees() -> None:
+    """Robust suite, heavy, seed 26 (true mu 0.83): past 7 deg every problem within the told cones is infeasible.
+
+    Without the softened cones the agent holds there for good; with them it plans the least violation and ends
+    at 60 deg without slipping (the true friction carries it).
+    """
+    from agents.experiments.robust import make_env, robust_suite
+
+    heavy = {s.name: s for s in robust_suite()}["heavy"]
+    for overrides, success in (({}, True), ({"controller": {"cone_slack_weight": None}}, False)):
+        env = make_env(heavy)
+        obs, info = env.reset(seed=26)
+        agent = make_agent("qp_robust", calibration=QUIET, **overrides)
+        agent.reset(env)
+        terminated = truncated = False
+        while not (terminated or truncated):
+            obs, _, terminated, truncated, info = env.step(agent.act(obs))
+        env.close()
+        assert info["is_success"] == success, (overrides, np.rad2deg(info["object_angle"]), info["failure_reasons"])
+        if success:
+            assert agent.degradations["soft_cone"] > 0 and info["max_edge_slip"] < 1e-3
+        else:
+            assert np.rad2deg(info["object_angle"]) < 10.0 and agent.degradations["hold"] > 50

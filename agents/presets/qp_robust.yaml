@@ -17,6 +17,8 @@ controller:
   preload_displacement_step: [0.001, 0.03]  # m, rad: looser on the flat block, which both bottom edges hold
   max_goal_step_deg: 2.0     # eq. 1's goal clipped at 2 deg per step (the paper's 1): catch up after the preload
   displacement_step_relaxation: [3.0, 10.0]  # all else infeasible: widen that bound, rather than hold for good
+  cone_slack_weight: 1.0     # still infeasible: the plan that violates the told cones least (J per N of slack),
+                             # rather than hold for good where the true friction carries more than the told
 estimator:
   start_height: table        # where the wrist stopped at the preload, against the believed top, says how high the
                              # block's top is: the table's share (the rest a pad) believed from the first observation
