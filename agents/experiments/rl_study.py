@@ -560,7 +560,7 @@ def markdown(report: dict[str, Any], manifest: dict[str, Any], timing: dict[str,
         f"`{commit[:10]}`{dirty}; resolved configs hash `{report['config_hash'][:12]}`"
         + (f"; {wall / 60:.1f} min wall time" if wall else "")
         + f" ({runtime.get('backend', 'serial')}; {manifest.get('machine', {}).get('cpus', '?')} shared cores). "
-        "Raw results (every evaluation episode's seed and outcome, per run): [`{raw_dir}/`]({raw_dir}/); this page, "
+        f"Raw results (every evaluation episode's seed and outcome, per run): [`{raw_dir}/`]({raw_dir}/); this page, "
         "[`rl_study.json`](rl_study.json) and the plot are regenerated from them by "
         f"`python scripts/study_rl.py --render docs/{raw_dir} --docs`.",
         "",
@@ -579,12 +579,16 @@ def markdown(report: dict[str, Any], manifest: dict[str, Any], timing: dict[str,
            if set(RESIDUAL_METHODS) & set(report["methods"]) else "")
         + (f"; residual SAC trained on a mixture with {s.get('nominal_fraction', NOMINAL_FRACTION):.0%} nominal "
            "episodes (`agents.rl.mixture`)" if "residual_nominal" in report["methods"] else "")
-        + f". SAC with net_arch {s['net_arch']}, batch {s['batch_size']}, observation normalisation, "
-        f"learning_starts {s['learning_starts']}, {s.get('n_envs', 1)} training env(s) per run; seeds "
-        f"{s['seeds']}. Every {s['eval_every']:,} env steps the "
-        f"current policy runs deterministically on the same {s['eval_episodes']} held-out evaluation episodes "
-        f"(seeds {s['eval_seed']}+, never used in training or tuning: the same drawn perturbations for every "
-        "method, seed and point); the base agent runs on the same episodes. Success: the reference finished, "
+        + (f". SAC with net_arch {s['net_arch']}, batch {s['batch_size']}, observation normalisation, "
+           f"learning_starts {s['learning_starts']}, {s.get('n_envs', 1)} training env(s) per run"
+           + "".join(f", {key} {s[key]}" for key in ("train_freq", "gradient_steps") if s.get(key) is not None)
+           + f"; seeds {s['seeds']}. Every {s['eval_every']:,} env steps the "
+           f"current policy runs deterministically on the same {s['eval_episodes']} held-out evaluation episodes "
+           f"(seeds {s['eval_seed']}+, never used in training or tuning: the same drawn perturbations for every "
+           "method, seed and point); the base agent runs on the same episodes. " if report["methods"] else
+           f", alone, on {s['eval_episodes']} held-out evaluation episodes (seeds {s['eval_seed']}+) and "
+           f"{s['nominal_episodes']} nominal ones (seeds {NOMINAL_SEED}+). ")
+        + "Success: the reference finished, "
         "final angle within 3° of 60°, no failure. Final angle error: |final angle - 60°|, failed episodes "
         "included (a block that slipped flat counts ~60°).",
         "",
