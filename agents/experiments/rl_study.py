@@ -484,7 +484,7 @@ def _json(data: Any) -> str:
 
 # ---------------------------------------------------------------------- plot and page
 def plot(agg: dict[str, Any], base: dict[str, Any], path: Path, title: str) -> None:
-    """Success rate and final angle error against env steps: seed mean and 95 % t band."""
+    """Success rate and final angle error against env steps: seed mean, 95 % t band, each seed's final (x)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -504,6 +504,11 @@ def plot(agg: dict[str, Any], base: dict[str, Any], path: Path, title: str) -> N
             ax.plot(steps, mean, "o-", color=colors[method], ms=3,
                     label=f"{LABELS[method]} ({len(data['seeds'])} seeds, 95% CI)")
             ax.fill_between(steps, band[:, 0], band[:, 1], color=colors[method], alpha=0.15)
+            # every seed's final policy: the seeds' spread, which the band summarises
+            finals = np.array([p["distribution"]["success_rate" if key == "success" else "final_error_deg_mean"]
+                               for p in data["per_seed"]]) * scale
+            ax.plot(np.full(len(finals), np.array([p["steps"] for p in data["per_seed"]]).max() / 1000.0), finals,
+                    "x", color=colors[method], ms=5, alpha=0.8)
     axes[0].axhline(100.0 * base["distribution"]["success_rate"], color="k", ls="--", label=LABELS["base"])
     axes[1].axhline(base["distribution"]["final_error_deg_mean"], color="k", ls="--", label=LABELS["base"])
     axes[0].set_ylabel("success rate (%)")
@@ -562,7 +567,8 @@ def markdown(report: dict[str, Any], manifest: dict[str, Any], timing: dict[str,
         + f" ({runtime.get('backend', 'serial')}; {manifest.get('machine', {}).get('cpus', '?')} shared cores). "
         f"Raw results (every evaluation episode's seed and outcome, per run): [`{raw_dir}/`]({raw_dir}/); this page, "
         "[`rl_study.json`](rl_study.json) and the plot are regenerated from them by "
-        f"`python scripts/study_rl.py --render docs/{raw_dir} --docs`.",
+        f"`python scripts/study_rl.py --render FOLDER/{raw_dir} --out FOLDER` with FOLDER this page's folder "
+        f"(for `docs/`: `python scripts/study_rl.py --render docs/{raw_dir} --docs`).",
         "",
     ]
     if report.get("missing_runs"):
