@@ -196,3 +196,31 @@ def test_kernels_setting_is_checked_and_numpy_keeps_the_numpy_path(dataset) -> N
     with pytest.raises(ConfigError, match="newton"):
         QPAgent(kernels="compiled", estimator={"inverse": "newton"}, **QUIET).reset(env)
     env.close()
+
+
+@pytest.mark.skipif(not k.COMPILED, reason="numba is not installed: no kernels to compile")
+@pytest.mark.parametrize("preset", ["qp", "qp_robust"])
+def test_the_warm_up_compiles_at_the_reset_and_leaves_the_episode_as_without_it(
+        preset: str, dataset, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The kernels compile in reset(), not in the episode's first act(); the actions are bitwise an unwarmed agent's."""
+    from agents.qp import agent as agent_module
+
+    env = gym.make(ENV_ID, task="light")
+    runs = []
+    for warm in (True, False):
+        monkeypatch.setattr(agent_module, "_KERNELS_WARM", not warm)  # False: reset() warms up
+        agent = QPAgent(preset, calibration=dataset)
+        obs, _ = env.reset(seed=3)
+        agent.reset(env)
+        assert agent_module._KERNELS_WARM, "reset() leaves the kernels compiled"
+        assert agent.steps == 0 and agent.failures == 0 and agent.info == {}
+        actions = []
+        for _ in range(40):
+            action = agent.act(obs)
+            actions.append(action)
+            obs, _, terminated, truncated, _ = env.step(action)
+            if terminated or truncated:
+                break
+        runs.append(np.array(actions))
+    env.close()
+    np.testing.assert_array_equal(runs[0], runs[1])

@@ -43,7 +43,7 @@ from suction_gym.calibration import calibration_for_task
 from suction_gym.calibration.dataset import CalibrationDataset, load_calibration
 from suction_gym.config import ConfigError
 from suction_gym.mechanics.rotations import quat_to_matrix
-from suction_gym.spaces import OBS_SLICES
+from suction_gym.spaces import OBS_SLICES, OBSERVATION_SIZE
 from suction_gym.tasks import Task, available_tasks
 
 Array = NDArray[np.float64]
@@ -56,6 +56,9 @@ DEGRADATIONS = ("preload", "threshold", "step", "trust", "soft_cone", "hold")
 #: overrides of the config's ``calibration``.
 CalibrationSource = CalibrationDataset | str | Path | Mapping[str, Any] | None
 
+
+#: whether this process has compiled the step's kernels (:meth:`QPAgent.warm_up`)
+_KERNELS_WARM = False
 
 def task_preset(task: Task) -> str:
     """The preset whose cup the task's calibration comes from (a task that is no preset: ``"light"``'s cup)."""
@@ -287,6 +290,31 @@ class QPAgent:
         # the compiled step's plumbing: the wrist's rotation and the unit action by kernels (as numpy's)
         self._compiled_step = getattr(self.effector_qp, "fused", None) is not None
         self._action_scale = np.asarray(task.action_scale, dtype=np.float64)
+        if self._compiled_step and not _KERNELS_WARM:
+            self.warm_up()
+
+    def warm_up(self) -> None:
+        """Compile the step's kernels now, at the reset, not within the episode (then reset again).
+
+        numba compiles a kernel at its first call: about 30 s of CPU on a fresh install
+        (``docs/qp_speed.md``), a few seconds to load the cache later. Done in the first
+        episode's first act(), that is a pause between two steps with the wrist still (on
+        a rig: the robot holding its set-point) and an act() time far off every other.
+        One act() on the nominal start here compiles them; the agent is then reset as
+        before, so the episode's actions are those of an agent never warmed up.
+        """
+        global _KERNELS_WARM
+        task = self.task
+        assert task is not None and self.effector_qp is not None, "call reset(env) before warm_up()"
+        obs = np.zeros(OBSERVATION_SIZE)
+        obs[OBS_SLICES["wrist_pos"]] = task.initial_wrist_position
+        obs[OBS_SLICES["wrist_quat"]] = task.initial_wrist_quat
+        tare = self._tare
+        self.act(obs)
+        self.effector_qp.reset(task)
+        self.failures, self.steps, self.info, self._tare = 0, 0, {}, tare
+        self.degradations = dict.fromkeys(DEGRADATIONS, 0)
+        _KERNELS_WARM = True
 
     def _load_model(self, task: Task) -> None:
         """The cup model from the given calibration data, or the config's (once per data set)."""
