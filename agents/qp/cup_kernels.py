@@ -26,27 +26,12 @@ ones) and the model falls back to its numpy path.
 
 from __future__ import annotations
 
-from typing import Any
-
 import numpy as np
-from numpy.typing import NDArray
 
-try:
-    from numba import njit as _njit
+from agents.qp.jit import COMPILED as COMPILED  # re-exported: callers ask the kernels module
+from agents.qp.jit import Array, IntArray
+from agents.qp.jit import njit as _njit
 
-    COMPILED = True
-except ImportError:  # pragma: no cover - exercised only where numba is absent
-    COMPILED = False
-
-    def _njit(*args: Any, **kwargs: Any) -> Any:
-        """Stand-in for ``numba.njit``: the functions stay plain Python."""
-        if args and callable(args[0]):
-            return args[0]
-        return lambda function: function
-
-
-Array = NDArray[np.float64]
-IntArray = NDArray[np.int64]
 #: Depth-first stack size: a balanced tree of 2^60 points is 60 levels deep.
 _STACK = 128
 #: Largest set searched by :func:`knn_scan` (full scan) rather than :func:`knn` (tree descent): on

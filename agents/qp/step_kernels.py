@@ -39,24 +39,10 @@ import math
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 
-try:
-    from numba import njit as _njit
-
-    COMPILED = True
-except ImportError:  # pragma: no cover - exercised only where numba is absent
-    COMPILED = False
-
-    def _njit(*args: Any, **kwargs: Any) -> Any:
-        """Stand-in for ``numba.njit``: the functions stay plain Python."""
-        if args and callable(args[0]):
-            return args[0]
-        return lambda function: function
-
-
-Array = NDArray[np.float64]
-IntArray = NDArray[np.int64]
+from agents.qp.jit import COMPILED as COMPILED  # re-exported: callers ask the kernels module
+from agents.qp.jit import Array, IntArray
+from agents.qp.jit import njit as _njit
 
 #: Offsets in the state vector.
 R_O, P_O, R_C, P_C, R_W, P_W, P_RE, EDGES, X_AT = 0, 9, 12, 21, 24, 33, 36, 39, 45
