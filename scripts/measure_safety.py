@@ -3,8 +3,8 @@
 Each hazard is injected through the twin's faults while the env is idle between steps
 (the agent thinking) or inside a step, and the time from the injection to the robot
 holding is taken: the EGM worker latching its fault (it freezes the set-point in the
-same cycle) or the step returning with the fault. Loopback only; the twin shares this
-process, so a loaded machine shows in the tail. Example::
+same cycle) or the step returning with the fault. Loopback only; the twin runs in its
+own process (``TwinProcess``), and a loaded machine still shows in the tail. Example::
 
     python scripts/measure_safety.py --trials 10
 """
@@ -25,7 +25,7 @@ from suction_gym.hardware import REAL_ENV_ID
 from suction_gym.hardware.real.env import HardwareError
 from suction_gym.hardware.twin import TwinProcess, loopback_rig_config
 
-# the tests' watchdogs (the twin shares this process, so a loaded machine pauses the "devices" too)
+# the tests' watchdogs: 150 ms for each stream
 RIG = {"safety": {"egm_timeout": 0.15, "ft_timeout": 0.15},
        "episode": {"approach_speed": 0.05, "settle_time": 0.1, "sigint_handler": False}}
 
