@@ -25,7 +25,7 @@ import numpy as np
 
 import suction_gym  # noqa: F401  (registers the environments)
 from agents.registry import make_agent
-from suction_gym.evaluation import markdown_table, run_episodes, strip_traces, summarise_episodes
+from suction_gym.evaluation import markdown_table, run_episode, run_episodes, strip_traces, summarise_episodes
 from suction_gym.evaluation.parallel import run_tasks
 from suction_gym.evaluation.provenance import run_record
 from suction_gym.evaluation.summary import format_failures
@@ -101,35 +101,28 @@ def open_loop_trace(table_z_offset: float, replay: str = "absolute", force_weigh
     true and planned angle (deg), edge slip and lift (mm), the cup's delivered and planned
     push Fz (N) and the table's normal force on each end of the pivot edge (N).
     """
-    import dataclasses
-
-    import gymnasium as gym
-
     from agents.baselines.open_loop import OpenLoopAgent
-    from suction_gym.tasks import load_task_config
 
     task = load_task_config("light")
     if not terminate:
         task = dataclasses.replace(task, failure=dataclasses.replace(
             task.failure, edge_slip=1.0, lift_height=1.0, fall_angle_margin_deg=170.0, off_axis_deg=170.0))
     env = gym.make("suction_gym/BlockTilt-v0", task=task, perturbation={"table_z_offset": table_z_offset})
-    agent = OpenLoopAgent(replay=replay, force_weight=force_weight)
-    rows = []
+    rows: list[dict[str, float]] = []
+
+    def record(step: dict[str, Any]) -> None:
+        info, planned = step["info"], step["agent"].info
+        ends = info["edge_normal_forces"]
+        rows.append({"step": step["step"], "angle_deg": math.degrees(info["object_angle"]),
+                     "planned_angle_deg": math.degrees(planned["planned_angle"]),
+                     "edge_slip_mm": 1e3 * info["edge_slip"], "edge_lift_mm": 1e3 * info["edge_lift"],
+                     "push_n": float(info["contact_wrench"][2]),
+                     "planned_push_n": float(planned["planned_forces"][8]),
+                     "edge_normal_1_n": float(ends[0]), "edge_normal_2_n": float(ends[1]),
+                     "failure": info["failure"] or ""})
+
     try:
-        obs, info = env.reset(seed=seed)
-        agent.reset(env)
-        done = False
-        while not done:
-            obs, _, terminated, truncated, info = env.step(agent.act(obs))
-            done = terminated or truncated
-            ends = info["edge_normal_forces"]
-            rows.append({"step": len(rows), "angle_deg": math.degrees(info["object_angle"]),
-                         "planned_angle_deg": math.degrees(agent.info["planned_angle"]),
-                         "edge_slip_mm": 1e3 * info["edge_slip"], "edge_lift_mm": 1e3 * info["edge_lift"],
-                         "push_n": float(info["contact_wrench"][2]),
-                         "planned_push_n": float(agent.info["planned_forces"][8]),
-                         "edge_normal_1_n": float(ends[0]), "edge_normal_2_n": float(ends[1]),
-                         "failure": info["failure"] or ""})
+        run_episode(env, OpenLoopAgent(replay=replay, force_weight=force_weight), seed, callback=record)
     finally:
         env.close()
     return rows
