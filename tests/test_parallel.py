@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from agents.experiments import paper, rl_study
-from suction_gym.evaluation.parallel import LOOPBACK, RayUnavailableError, ray_available, run_tasks
+from suction_gym.evaluation.parallel import LOOPBACK, RayUnavailableError, describe, ray_available, run_tasks
 
 #: Ray's tests start a local Ray (half a minute on a loaded 2-core machine): slow, and skipped without ray.
 slow_ray = pytest.mark.slow
@@ -35,6 +35,15 @@ def test_serial_tasks_keep_their_order_and_report_each_result_once() -> None:
     assert seen == [(0, -3), (1, -1), (2, -2)]
     with pytest.raises(ValueError, match="2 weights for 3 tasks"):
         run_tasks(_negate, [3, 1, 2], weights=[1, 1])
+
+
+def test_tasks_in_local_processes_keep_their_order_and_report_each_result_once() -> None:
+    """Without Ray, ``workers`` > 1 runs the tasks in spawned processes: the serial list, each result once."""
+    seen: list[tuple[int, int]] = []
+    assert run_tasks(_negate, list(range(6)), workers=2, on_result=lambda i, r: seen.append((i, r))) == [
+        0, -1, -2, -3, -4, -5]
+    assert sorted(seen) == [(i, -i) for i in range(6)]
+    assert describe(None, 2) == "processes (2)" and describe(None, 1) == "serial"
 
 
 @pytest.mark.skipif(ray_available(), reason="ray is installed")

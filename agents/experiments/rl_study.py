@@ -781,8 +781,6 @@ def study_settings(base: str = "qp", seeds: Sequence[int] = (0, 1, 2), residual_
 
 def _backend(settings: dict[str, Any]) -> str:
     """Where the runs ran, for the manifest and the page."""
-    if settings["ray"] is None and (settings["workers"] or 1) > 1:
-        return f"processes ({settings['workers']})"
     return describe(settings["ray"], settings["workers"])
 
 
@@ -792,25 +790,6 @@ def _job_steps(job: dict[str, Any]) -> int:
     if job["method"] == "base":
         return 0
     return s["residual_steps"] if job["method"] in RESIDUAL_METHODS else s["scratch_steps"]
-
-
-def _run_processes(jobs: Sequence[dict[str, Any]], workers: int, finished: Callable[[dict[str, Any]], None],
-                   weights: Sequence[int]) -> None:
-    """:func:`run_job` for every job in ``workers`` fresh processes of this machine (spawned), a bar over them.
-
-    Each run is a function of its job alone, so the results are those of the serial study.
-    """
-    from concurrent.futures import ProcessPoolExecutor, as_completed
-
-    from tqdm import tqdm
-
-    context = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool, \
-            tqdm(total=sum(weights), desc=f"RL study [processes ({workers})]", unit="step", dynamic_ncols=True) as bar:
-        futures = {pool.submit(run_job, job): weight for job, weight in zip(jobs, weights, strict=True)}
-        for future in as_completed(futures):
-            finished(future.result())
-            bar.update(futures[future])
 
 
 def run_study(settings: dict[str, Any], out: str | Path, methods: Sequence[str] = DEFAULT_METHODS,
@@ -858,11 +837,8 @@ def run_study(settings: dict[str, Any], out: str | Path, methods: Sequence[str] 
         timing["runs"][name] = result["timing"]
         print(f"done: {name} in {result['timing']['time_s'] / 60:.1f} min", flush=True)
 
-    if settings["ray"] is None and (settings["workers"] or 1) > 1:
-        _run_processes(jobs, settings["workers"], finished, weights=[_job_steps(j) for j in jobs])
-    else:
-        run_tasks(run_job, jobs, ray=settings["ray"], workers=settings["workers"], desc="RL study", unit="run",
-                  on_result=lambda _, result: finished(result))
+    run_tasks(run_job, jobs, ray=settings["ray"], workers=settings["workers"], weights=[_job_steps(j) for j in jobs],
+              desc="RL study", unit="step", on_result=lambda _, result: finished(result))
     timing["wall_time_s"] = time.perf_counter() - start
     timing["load_average_end"] = list(os.getloadavg())
     (raw_dir / "timing.json").write_text(_json(timing))

@@ -5,7 +5,8 @@ arguments alone (a scenario's episode, a study's training run), so where a task 
 does not change what it returns: :func:`run_tasks` gives the same list serially and on
 any number of Ray workers. Ray is optional (``pip install -e ".[cluster]"``):
 
-- ``ray=None``: serial, in this process;
+- ``ray=None``: serial, in this process; with ``workers`` > 1, in that many fresh
+  (spawned) processes of this machine, no Ray needed;
 - ``ray="local"``: start a Ray on this machine (on its loopback address) with
   ``workers`` CPUs (all by default) for the call, and shut it down after;
 - ``ray="HOST:PORT"`` (or ``"auto"``): join a running cluster (``ray start --head`` on
@@ -56,9 +57,9 @@ def _import_ray() -> Any:
 
 
 def describe(ray: str | None, workers: int | None) -> str:
-    """Where tasks run, for logs and records: ``serial``, ``ray local (N CPUs)``, ``ray ADDRESS``."""
+    """Where tasks run, for logs and records: ``serial``, ``processes (N)``, ``ray local (N CPUs)``, ``ray ADDRESS``."""
     if ray is None:
-        return "serial"
+        return f"processes ({workers})" if (workers or 1) > 1 else "serial"
     if ray == LOCAL:
         return f"ray local ({workers or 'all'} CPUs)"
     return f"ray {ray}"
@@ -103,8 +104,9 @@ def run_tasks(fn: Callable[[T], R], tasks: Sequence[T], ray: str | None = None, 
     Args:
         fn: a module-level function (Ray ships it to the workers by reference or by value).
         tasks: its arguments, one per task; each must be picklable.
-        ray: None (serial), ``"local"`` or a cluster address.
-        workers: CPUs of a local Ray (None: all of this machine's); one task per CPU.
+        ray: None (this machine, no Ray), ``"local"`` or a cluster address.
+        workers: CPUs of a local Ray (None: all of this machine's), one task per CPU; without
+            Ray, local processes (None or 1: serial, in this process).
         weights: each task's share of the progress bar (default 1 each).
         desc, unit: the progress bar's label and unit.
         on_result: called as ``on_result(index, result)`` as each task finishes (in
@@ -119,6 +121,9 @@ def run_tasks(fn: Callable[[T], R], tasks: Sequence[T], ray: str | None = None, 
         raise ValueError(f"{len(weights)} weights for {len(tasks)} tasks")
     results: list[Any] = [None] * len(tasks)
     with _Progress(sum(weights), f"{desc} [{describe(ray, workers)}]", unit) as progress:
+        if ray is None and (workers or 1) > 1:
+            _run_in_processes(fn, tasks, workers, results, on_result, lambda index: progress.update(weights[index]))
+            return results
         if ray is None:
             for index, task in enumerate(tasks):
                 results[index] = fn(task)
@@ -139,6 +144,23 @@ def run_tasks(fn: Callable[[T], R], tasks: Sequence[T], ray: str | None = None, 
                         on_result(index, results[index])
                     progress.update(weights[index])
     return results
+
+
+def _run_in_processes(fn: Callable[[T], R], tasks: Sequence[T], workers: int, results: list[Any],
+                      on_result: Callable[[int, R], None] | None, done: Callable[[int], None]) -> None:
+    """``fn`` of every task in ``workers`` spawned processes, into ``results`` by index (see :func:`run_tasks`)."""
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    context = multiprocessing.get_context("spawn")  # a fresh interpreter: no state forked from the caller
+    with ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
+        index_of = {pool.submit(fn, task): index for index, task in enumerate(tasks)}
+        for future in as_completed(index_of):
+            index = index_of[future]
+            results[index] = future.result()
+            if on_result is not None:
+                on_result(index, results[index])
+            done(index)
 
 
 class _Progress:
