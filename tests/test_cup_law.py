@@ -270,6 +270,23 @@ def test_reproduces_the_real_data(law: CupLaw) -> None:
         for axis in ("Tx", "Ty"):
             assert scores["tendon law"][axis] < others[axis] - 0.05, f"{split} {axis}"
             assert residual_others[axis] > scores["tendon law"][axis] - 0.01, f"{split} {axis}"
+        # with the k-NN's own information (the session's training samples), the law plus each engagement's
+        # affine correction explains the torques at least as well as the k-NN, and the forces no worse than the law
+        engaged = scores["law + engagement (per-session affine)"]
+        for axis in ("Tx", "Ty"):
+            assert engaged[axis] <= scores["k-NN (k=30)"][axis], f"{split} {axis}: {engaged[axis]}"
+        for axis in ("Fx", "Fy", "Fz"):
+            assert engaged[axis] <= scores["tendon law"][axis], f"{split} {axis}: {engaged[axis]}"
+    # the committed engagement record: applied to the whole file it explains the cup's torques better than the law
+    from suction_gym.sim.cup_law_engagement import EngagementEffects
+
+    engagement = EngagementEffects.from_dict(law.metadata["engagement"])
+    session = find_sessions(X)
+    assert engagement.sessions == rig.sessions
+    cup_all = rig.remove(W)
+    alone = nrmse(law.contact_wrench(X), cup_all)
+    corrected = nrmse(law.contact_wrench(X) + engagement.correction(X, session), cup_all)
+    assert np.all(corrected[3:5] < alone[3:5] - 0.03)
 
 
 @requires_data

@@ -48,6 +48,7 @@ from suction_gym.sim.cup_law import (
     holdout_split,
     nrmse,
 )
+from suction_gym.sim.cup_law_engagement import EngagementEffects
 from suction_gym.sim.cup_law_rig import RigBias, find_sessions, level_split, neutral_checks
 
 AXES = ("Fx", "Fy", "Fz", "Tx", "Ty", "Tz")
@@ -456,6 +457,7 @@ def coupling_asymmetry(X: NDArray[np.float64], W: NDArray[np.float64]) -> list[t
 KNN_OTHER_SESSIONS = "k-NN (k=30), other sessions"
 LAW_PLUS_RESIDUAL_KNN = "law + k-NN of its residual"
 LAW_PLUS_RESIDUAL_KNN_OTHER = "law + k-NN of its residual, other sessions"
+LAW_PLUS_ENGAGEMENT = "law + engagement (per-session affine)"
 
 
 @dataclass(frozen=True)
@@ -469,6 +471,7 @@ class SplitScore:
     bias_removed: dict[str, NDArray[np.float64]]  # method -> NRMSE against the wrenches less the rig's share
     rmse_bias_removed: dict[str, NDArray[np.float64]]  # method -> RMSE (N, N·mm) against the same
     rig: RigBias
+    engagement_ridge: float = float("nan")  # the ridge the engagement effects' cross-validation chose
 
 
 @dataclass(frozen=True)
@@ -485,6 +488,8 @@ class CupLawFitReport:
     max_local_stiffness: NDArray[np.float64]  # per joint over the data (N/m, N·m/rad)
     all_engaged_stiffness: NDArray[np.float64]  # per joint with every tendon engaged
     coupling: dict[str, list[tuple[float, float, int, NDArray]]] = field(default_factory=dict)
+    engagement_rms: NDArray[np.float64] | None = None  # RMS of the engagements' corrections over the data (N, N·m)
+    engagement_ridge: float = float("nan")
 
     def tables(self) -> str:
         """The hold-out tables as plain text (what the command line prints)."""
@@ -500,6 +505,11 @@ class CupLawFitReport:
         lines.append(f"{'session':>8}{'first':>7}" + "".join(f"{axis:>8}" for axis in AXES))
         for i, (start, row) in enumerate(zip(self.rig.session_starts, self.rig.offsets, strict=True)):
             lines.append(f"{i:>8}{start:>7}" + "".join(f"{v * u:>8.2f}" for v, u in zip(row, UNIT_SCALE, strict=True)))
+        if self.engagement_rms is not None:
+            lines.append(f"\nengagement effects fitted on all data (ridge {self.engagement_ridge:g}): RMS of the "
+                         "per-session corrections over the samples (N, N·mm)")
+            lines.append("".join(f"{axis:>8}" for axis in AXES))
+            lines.append("".join(f"{v * u:>8.3f}" for v, u in zip(self.engagement_rms, UNIT_SCALE, strict=True)))
         for title, rows in self.coupling.items():
             lines.append(f"\nshear-bend coupling, {title} (N): K(ay<-sx) K(sx<-ay) | K(ax<-sy) K(sy<-ax)")
             for low, high, n, K in rows:
@@ -547,19 +557,24 @@ def _score_split(
     predictions["tendon law"] = (mine, mine)
     # what a pose model could still add to the law: a k-NN fit of the law's residual (cup's share)
     residual = cup[train] - law.contact_wrench(X[train])
+    # each engagement's own cup: what the law plus the session's own training samples explain (the k-NN's information)
+    engagement = EngagementEffects.fit(X[train], residual, session[train], weight=scale)
+    with_engagement = mine + engagement.correction(X[test], session[test])
     diagnostics = {
         LAW_PLUS_RESIDUAL_KNN: mine + knn_local_linear(X[train], residual, X[test]),
         LAW_PLUS_RESIDUAL_KNN_OTHER: mine + knn_local_linear(X[train], residual, X[test], **others),
+        LAW_PLUS_ENGAGEMENT: with_engagement,
     }
     raw = {method: nrmse(pred[0], W[test]) for method, pred in predictions.items()}
     raw["tendon law + rig"] = nrmse(mine + share[test], W[test])
+    raw["tendon law + rig + engagement"] = nrmse(with_engagement + share[test], W[test])
     predictions.update({method: (pred, pred) for method, pred in diagnostics.items()})
     removed = {method: nrmse(pred[1], cup[test]) for method, pred in predictions.items()}
     rmse = {
         method: np.sqrt(np.mean((pred[1] - cup[test]) ** 2, axis=0)) * UNIT_SCALE
         for method, pred in predictions.items()
     }
-    score = SplitScore(name, len(train), len(test), raw, removed, rmse, rig)
+    score = SplitScore(name, len(train), len(test), raw, removed, rmse, rig, engagement.ridge)
     return score, len(law.all_tendons)
 
 
@@ -602,6 +617,8 @@ def fit_cup_law(X: NDArray[np.float64], W: NDArray[np.float64], budget: int = 28
     provisional = to_cup_law(fit_all, {})
     rig = RigBias.from_sessions(session, fit_all.offsets, fit_all.lever)
     all_nrmse = nrmse(provisional.contact_wrench(X), rig.remove(W))
+    engagement = EngagementEffects.fit(X, rig.remove(W) - provisional.contact_wrench(X), session,
+                                       weight=bias_free_scale(X, W, session))
     offsets_only = W - np.asarray(rig.offsets)[session]
     coupling = {"session offsets removed": coupling_asymmetry(X, offsets_only),
                 "rig share removed (offsets and lever)": coupling_asymmetry(X, rig.remove(W))}
@@ -622,6 +639,7 @@ def fit_cup_law(X: NDArray[np.float64], W: NDArray[np.float64], budget: int = 28
             "nrmse_bias_removed": {method: per_axis(v) for method, v in score.bias_removed.items()},
             "rmse_bias_removed": {method: per_axis(v) for method, v in score.rmse_bias_removed.items()},
             "rmse_units": dict(zip(AXES, UNITS, strict=True)),
+            "engagement_ridge": score.engagement_ridge,
         }
 
     metadata = {
@@ -641,6 +659,7 @@ def fit_cup_law(X: NDArray[np.float64], W: NDArray[np.float64], budget: int = 28
             "intercepts": "one per session",
         },
         "rig": rig.to_dict(),
+        "engagement": engagement.to_dict(),
         "holdout": {**split_record(splits["random"]), "fraction": holdout, "seed": seed},
         "holdout_levels": {**split_record(splits["levels"]), "level_step_m": 0.5e-3, "every": 3},
         "all_data_nrmse_bias_removed": per_axis(all_nrmse),
@@ -653,4 +672,6 @@ def fit_cup_law(X: NDArray[np.float64], W: NDArray[np.float64], budget: int = 28
     return CupLawFitReport(
         law=law_all, rig=rig, samples=len(X), torsion=(torsion, torsion_se, torsion_n), splits=splits,
         holdout_tendons=tendons, all_data_nrmse=all_nrmse, max_local_stiffness=max_local,
-        all_engaged_stiffness=all_active, coupling=coupling)
+        all_engaged_stiffness=all_active, coupling=coupling,
+        engagement_rms=np.sqrt(np.mean(engagement.correction(X, session) ** 2, axis=0)),
+        engagement_ridge=engagement.ridge)
