@@ -42,7 +42,8 @@ def test_the_robust_preset_moves_only_named_switches_off_the_paper() -> None:
     changed = {f for f in robust.__dataclass_fields__ if getattr(robust, f) != getattr(paper, f)}
     assert changed == {"friction", "friction_margin", "normal_force", "late_normal_force", "threshold_relaxation",
                        "step_fractions", "preload_weight", "displacement_step", "preload_displacement_step",
-                       "max_goal_step_deg", "displacement_step_relaxation", "cone_slack_weight"}
+                       "max_goal_step_deg", "displacement_step_relaxation", "cone_slack_weight",
+                       "cone_slack_angle_deg"}
     assert paper.threshold_relaxation == () and paper.step_fractions == () and paper.preload_weight is None
     assert paper.cone_slack_weight is None and paper.friction_margin == 0.0, "the paper's choices are the defaults"
     assert paper.displacement_step is None and paper.displacement_step_relaxation == ()
@@ -50,8 +51,10 @@ def test_the_robust_preset_moves_only_named_switches_off_the_paper() -> None:
     assert QPAgentConfig().tare == "none" and load_agent_config("qp_robust").tare == "free_space"
     robust_est, paper_est = load_agent_config("qp_robust").estimator, QPAgentConfig().estimator
     assert {f for f in robust_est.__dataclass_fields__
-            if getattr(robust_est, f) != getattr(paper_est, f)} == {"start_height", "pad_range"}
+            if getattr(robust_est, f) != getattr(paper_est, f)} == {"start_height", "pad_range", "max_rate_deg",
+                                                                   "table_lean"}
     assert paper_est.start_height == "none", "the paper's estimator believes the nominal top"
+    assert paper_est.max_rate_deg is None and paper_est.table_lean == 0.0 and paper.cone_slack_angle_deg == 0.0
     qp = load_agent_config("qp")
     assert dataclasses.replace(qp.controller, friction=None) == paper and qp.controller.friction == 1.0, \
         "the qp preset is the paper's agent: only the paper's friction of 1.0 written out"
@@ -161,6 +164,12 @@ def test_the_table_share_is_the_middle_of_what_the_tolerances_allow() -> None:
     assert table_share(0.009, table, pad) == pytest.approx(0.001), "above the thickest pad: the table is high"
     assert table_share(0.003, table, pad) == 0.0, "a pad explains it: the table stays where it was believed"
     assert table_share(0.02, table, pad) == pytest.approx(0.003) and table_share(-0.01, table, pad) == -0.003
+    # table_lean: a top above the believed one that a pad explains leans towards the highest table allowed
+    assert table_share(0.002, table, pad, lean=0.25) == pytest.approx(0.0005), "a quarter of the way to 2 mm"
+    assert table_share(0.006, table, pad, lean=0.25) == pytest.approx(0.00075), "a quarter of the way to 3 mm"
+    assert table_share(0.009, table, pad, lean=0.25) == pytest.approx(0.0015), "from 1 mm a quarter of the way to 3"
+    assert table_share(-0.0025, table, pad, lean=0.25) == pytest.approx(-0.0025), "a top below: no lean"
+    assert table_share(0.002, table, no_pad, lean=0.25) == pytest.approx(0.002), "no pad: nothing to lean over"
 
 
 def _first_act(agent: QPAgent, **env_kwargs) -> QPAgent:
@@ -239,3 +248,52 @@ def test_the_softened_cones_free_the_heavy_block_held_at_eight_degrees() -> None
             assert agent.degradations["soft_cone"] > 0 and info["max_edge_slip"] < 1e-3
         else:
             assert np.rad2deg(info["object_angle"]) < 10.0 and agent.degradations["hold"] > 50
+
+
+# ---------------------------------------------------------------- the seal first: a hold rather than a break
+@pytest.mark.parametrize("friction", [0.4, 1.0])
+def test_the_heavy_block_at_five_mm_holds_rather_than_breaking_the_seal(friction: float) -> None:
+    """Heavy block, finger at +5 mm (near the feasibility limit): the flat block's QP never unloads the far edge.
+
+    The estimate drifts past 1 deg while the block is flat; the softened cones (past ``cone_slack_angle_deg``
+    only) would plan the large wrench change that breaks the seal. The robust agent holds instead, sealed
+    (the safe failure); with the softened cones allowed at any tilt it breaks the seal.
+    """
+    kwargs = {"task": "heavy", "finger_offset": 0.005, "perturbation": {"friction": friction}}
+    info, agent = _episode(make_agent("qp_robust", calibration=QUIET), **kwargs)
+    assert info["failure"] != "seal_broken" and info["sealed"] and not info["seal_broken"], info["failure_reasons"]
+    assert agent.degradations["soft_cone"] == 0
+    if friction == 0.4:
+        info, _ = _episode(make_agent("qp_robust", calibration=QUIET, controller={"cone_slack_angle_deg": 0.0}),
+                           **kwargs)
+        assert info["failure"] == "seal_broken", "the softened cones on the flat block break the seal"
+
+
+@pytest.mark.slow
+def test_the_bounded_estimate_rate_frees_the_heavy_block_held_at_nine_degrees() -> None:
+    """Robust suite, heavy, seed 38: at 9 deg the unbounded estimate swings between 0 and 76 deg, the block at rest.
+
+    The measured wrench is expressed at the estimate, so an estimate a few degrees off reads a wrench that
+    throws it further; every plan at those estimates is infeasible and the agent holds for good. With the
+    estimate's change bounded per step (``estimator.max_rate_deg``) it follows the block to 60 deg.
+    """
+    from agents.experiments.robust import make_env, robust_suite
+
+    heavy = {s.name: s for s in robust_suite()}["heavy"]
+    for overrides, success in (({}, True), ({"estimator": {"max_rate_deg": None}}, False)):
+        env = make_env(heavy)
+        obs, info = env.reset(seed=38)
+        agent = make_agent("qp_robust", calibration=QUIET, **overrides)
+        agent.reset(env)
+        terminated = truncated = False
+        estimates = []
+        while not (terminated or truncated):
+            obs, _, terminated, truncated, info = env.step(agent.act(obs))
+            estimates.append(np.rad2deg(agent.info["estimated_angle"]))
+        env.close()
+        assert info["is_success"] == success, (overrides, np.rad2deg(info["object_angle"]), info["failure_reasons"])
+        steps = np.abs(np.diff(estimates))
+        if success:
+            assert np.max(steps) <= 3.0 + 1e-9
+        else:
+            assert np.rad2deg(info["object_angle"]) < 10.0 and np.max(steps) > 20.0, "the estimate's limit cycle"

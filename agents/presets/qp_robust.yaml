@@ -19,7 +19,13 @@ controller:
   displacement_step_relaxation: [3.0, 10.0]  # all else infeasible: widen that bound, rather than hold for good
   cone_slack_weight: 1.0     # still infeasible: the plan that violates the told cones least (J per N of slack),
                              # rather than hold for good where the true friction carries more than the told
+  cone_slack_angle_deg: 3.0  # ... once the block is tilted: on a flat block (the estimate drifts a degree while the
+                             # cup pulls) they ask for the wrench change that breaks the seal (heavy, finger +5 mm)
 estimator:
   start_height: table        # where the wrist stopped at the preload, against the believed top, says how high the
                              # block's top is: the table's share (the rest a pad) believed from the first observation
   pad_range: [0.0, 0.008]    # m: the pad the rig may have (the paper's 8 mm foam); the table within +-3 mm
+  table_lean: 0.25           # a top a pad could explain: the table believed a quarter of the way to the highest
+                             # allowed (a high table taken for a pad overshoots; the estimate ends short by itself)
+  max_rate_deg: 3.0          # the estimate changes by at most 3 deg per step: the wrench read at a wrong estimate
+                             # throws it further (a limit cycle 0 -> 76 deg, the block at rest at 9 deg)

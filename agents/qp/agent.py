@@ -95,20 +95,25 @@ def split_calibration(calibration: CalibrationSource) -> tuple[CalibrationDatase
                     f"got {type(calibration).__name__}")
 
 
-def table_share(offset: float, table_range: tuple[float, float], pad_range: tuple[float, float]) -> float:
+def table_share(offset: float, table_range: tuple[float, float], pad_range: tuple[float, float],
+                lean: float = 0.0) -> float:
     """The table's share of the block top's height ``offset`` over the believed one (m).
 
     The start measures table plus pad: the table is believed where it was unless that
     cannot be: the table nearest the believed one (0) within ``table_range`` that a pad
     within ``pad_range`` completes to ``offset``, or the nearest end of ``table_range``
     when none does. A top below the believed one lowers the table (a pad cannot); one
-    above it raises the table only beyond the thickest pad.
+    above it raises the table only beyond the thickest pad, and ``lean`` of the way
+    (0-1) from that table to the highest one a pad completes (``EstimatorConfig.table_lean``).
     """
     low = max(table_range[0], offset - pad_range[1])
     high = min(table_range[1], offset - pad_range[0])
     if low > high:
         return table_range[1] if offset - pad_range[1] > table_range[1] else table_range[0]
-    return min(max(0.0, low), high)
+    nearest = min(max(0.0, low), high)
+    if lean and high > nearest:
+        return nearest + lean * (high - nearest)
+    return nearest
 
 
 class SuctionCupQP(EffectorQP):
@@ -153,7 +158,7 @@ class SuctionCupQP(EffectorQP):
         self.start_offset = offset
         cfg = self.config.estimator
         if cfg.start_height == "table":
-            table = table_share(offset, cfg.table_range, cfg.pad_range)
+            table = table_share(offset, cfg.table_range, cfg.pad_range, cfg.table_lean)
             # within the start's resolution the believed table stands; a pad is left to the estimated contact offset
             self.estimator.table_offset = table if abs(table) > cfg.start_resolution else 0.0
         else:  # "contact": all of it the lip's offset, where the estimated contact offset starts

@@ -60,6 +60,11 @@ class EstimatorConfig:
             forward model from the predicted displacement).
         iterations: QP solves per step, relinearising at the new estimate.
         max_angle_deg: the estimate's upper bound.
+        max_rate_deg: None (the paper's: none) or the most the estimated tilt changes in one
+            step (deg). The block turns with the wrist and the cup's bend, a degree or two
+            per step; the measured wrench is expressed at the estimate, so an estimate a few
+            degrees off reads a wrench that throws it further (a limit cycle of 0 -> 76 deg
+            with the block at rest at 9 deg was seen): the bound damps that loop.
         slope: the cup model's slope used for the energy Hessian and eq. 14:
             ``"jacobian"`` (its raw local fit) or ``"stiffness"`` (the paper's symmetric
             positive-definite K); see :mod:`agents.qp.local_model`.
@@ -83,12 +88,21 @@ class EstimatorConfig:
             of it, within its range), and a share within ``start_resolution`` (m, the
             start's own error: the cup's compression at the preload is known only as well
             as its stiffness) leaves the believed table.
+        table_lean: with ``"table"``, a top above the believed one that a pad could explain
+            leaves the table this share of the way from that nearest table to the highest the
+            tolerances allow (0: the nearest, the previous rule). The start cannot tell a
+            high table from a pad; the estimator takes a high table for a pad and the block
+            ends past the goal (0.76 deg per mm on the heavy block), and it ends short of the
+            goal by itself (about 0.6 deg): leaning towards the high table balances the two
+            errors over the tolerances' interval, where the nearest table spends all the
+            tolerance on one side.
     """
 
     regularization: tuple[float, ...] = (1e-4, 1e-4, 1e-4, 1e-4, 1e-4, 1e-4)
     inverse: str = "model"
     iterations: int = 1
     max_angle_deg: float = 120.0
+    max_rate_deg: float | None = None
     slope: str = "stiffness"
     linearise_at: str = "predicted"
     estimate_contact_offset: bool = True
@@ -98,6 +112,7 @@ class EstimatorConfig:
     table_range: tuple[float, float] = (-0.003, 0.003)
     pad_range: tuple[float, float] = (0.0, 0.0)
     start_resolution: float = 0.0005
+    table_lean: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -136,6 +151,10 @@ class ControlQPConfig:
             meanwhile). None: no slack in the QP, the paper's choice. Still infeasible:
             the agent holds.
         max_cone_slack: see ``cone_slack_weight``, N.
+        cone_slack_angle_deg: the softened cones only once the estimate is past this tilt
+            (deg): they free a tilted block held where the true friction carries more than the
+            told; on a block still flat (the estimate drifts by a degree or two while the cup
+            pulls) the wrench they ask for is the flat block's QP's, in one step.
         displacement_step: (m, rad) bounds on the planned change of the cup's displacement
             per step, ``|J_X v| <= (d_t, d_t, d_t, d_r, d_r, d_r)``: eq. 14's local model
             (its K) holds near the displacement it was taken at, and a plan that moves the
@@ -194,6 +213,7 @@ class ControlQPConfig:
     step_fractions: tuple[float, ...] = ()
     cone_slack_weight: float | None = None
     max_cone_slack: float = 5.0
+    cone_slack_angle_deg: float = 0.0
     displacement_step: tuple[float, float] | None = None
     preload_displacement_step: tuple[float, float] | None = None
     preload_step_growth: float = 1.5
@@ -304,8 +324,12 @@ class QPAgentConfig:
         if self.estimator.start_height not in START_HEIGHTS:
             raise ConfigError(f"estimator.start_height must be one of {START_HEIGHTS}, "
                               f"got {self.estimator.start_height!r}")
+        if self.estimator.max_rate_deg is not None and not self.estimator.max_rate_deg > 0.0:
+            raise ConfigError(f"estimator.max_rate_deg must be positive or null, got {self.estimator.max_rate_deg}")
         if not self.estimator.start_resolution >= 0.0:
             raise ConfigError(f"estimator.start_resolution must be >= 0, got {self.estimator.start_resolution}")
+        if not 0.0 <= self.estimator.table_lean <= 1.0:
+            raise ConfigError(f"estimator.table_lean must lie in [0, 1], got {self.estimator.table_lean}")
         for name in ("table_range", "pad_range"):
             low, high = getattr(self.estimator, name)
             if not low <= high:
@@ -355,6 +379,8 @@ class QPAgentConfig:
         if any(not f > 1.0 for f in c.displacement_step_relaxation):
             raise ConfigError(f"controller.displacement_step_relaxation factors must exceed 1, "
                               f"got {c.displacement_step_relaxation}")
+        if not c.cone_slack_angle_deg >= 0.0:
+            raise ConfigError(f"controller.cone_slack_angle_deg must be >= 0, got {c.cone_slack_angle_deg}")
         if c.max_cone_slack <= 0.0:
             raise ConfigError(f"controller.max_cone_slack must be positive, got {c.max_cone_slack}")
         if c.min_normal_force < 0.0:

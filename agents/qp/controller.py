@@ -312,7 +312,7 @@ class TiltController(ContactSchedule):
                 if result.ok:
                     degradation = "trust"
                     break
-        if not result.ok and self.p_slack_max is not None:
+        if not result.ok and self.p_slack_max is not None and s.angle >= np.deg2rad(c.cone_slack_angle_deg):
             self.qp.set(self.p_slack_max, c.max_cone_slack)
             result = self._solve(backend, fallback, retry=True)
             if result.ok:

@@ -35,6 +35,7 @@ reaction, not the cup, balances that direction.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import cvxpy as cp
@@ -69,6 +70,8 @@ class TiltEstimator:
         self.kin = kinematics
         self.config = config
         self.max_angle = float(np.deg2rad(config.max_angle_deg))
+        #: the estimate's largest change per step, rad (inf: unbounded, the paper's)
+        self.max_rate = math.inf if config.max_rate_deg is None else math.radians(config.max_rate_deg)
         v = cp.Variable(12, name="v")
         d = cp.Variable(name="offset_rate")
         self.p_vr = cp.Parameter(6, name="v_r")
@@ -161,7 +164,7 @@ class TiltEstimator:
             result = self._solve(backend, fallback)
             if not result.ok:
                 break
-            rate = float(result.values["v"][4])
+            rate = min(max(float(result.values["v"][4]), -self.max_rate), self.max_rate)
             self.angle = min(max(self.angle + rate, 0.0), self.max_angle)
             self.contact_offset = min(max(self.contact_offset + float(result.values["offset_rate"]), -limit), limit)
             v_r = np.zeros(6)  # further iterations relinearise at the new estimate and current wrist

@@ -131,7 +131,7 @@ class FusedCupStep:
                 result = qp.solve(fallback)
             if not result.ok:
                 break
-            rate = float(result.values["v"][4])
+            rate = min(max(float(result.values["v"][4]), -est.max_rate), est.max_rate)
             est.angle = min(max(est.angle + rate, 0.0), est.max_angle)
             est.contact_offset = min(max(est.contact_offset + float(result.values["offset_rate"]), -limit), limit)
             if iteration + 1 < iterations:
