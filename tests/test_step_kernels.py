@@ -160,7 +160,9 @@ def _episode_pair(preset: str, task: str, seed: int, **overrides) -> tuple[list[
     # the estimator linearised at the measured displacement on the raw slope, two iterations
     ("qp", "light", {"controller": {"rotation_gain": 0.5, "linearise_at": "estimate"}}),
     ("qp", "light", {"estimator": {"linearise_at": "measured", "slope": "jacobian", "iterations": 2}}),
-], ids=["qp-light", "qp-heavy", "robust-light", "robust-heavy", "rotation-gain", "measured-jacobian"])
+    # the estimate's rate bound where it binds
+    ("qp_robust", "light", {"estimator": {"max_rate_deg": 0.5}}),
+], ids=["qp-light", "qp-heavy", "robust-light", "robust-heavy", "rotation-gain", "measured-jacobian", "rate-bound"])
 def test_whole_episodes_plan_what_the_numpy_path_plans(dataset, preset: str, task: str, overrides: dict) -> None:
     """Every step's estimate, plan, forces and degradation agree with the numpy path to 1e-9."""
     fused, reference = _episode_pair(preset, task, seed=0, **overrides)

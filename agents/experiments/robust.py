@@ -26,7 +26,7 @@ import numpy as np
 import suction_gym  # noqa: F401  (registers the environments)
 from agents.registry import make_agent
 from suction_gym.cli import progress_bar
-from suction_gym.evaluation import markdown_table, run_episodes, strip_traces, summarise_episodes
+from suction_gym.evaluation import markdown_table, run_episode, run_episodes, strip_traces, summarise_episodes
 from suction_gym.evaluation.provenance import run_record
 
 ENV_ID = "suction_gym/BlockTilt-v0"
@@ -234,3 +234,97 @@ def _json_default(value: Any) -> Any:
     if isinstance(value, np.ndarray):
         return value.tolist()
     raise TypeError(f"not JSON serialisable: {type(value).__name__}")
+
+
+#: Issue 12 item 1's grid: true friction (the agent told its preset's), every finger offset of each block (m).
+GRID_FRICTIONS = (0.4, 0.5, 0.6, 0.8, 1.0)
+GRID_OFFSETS = {"light": (0.02304, 0.01536, 0.00768, 0.0, -0.00768, -0.01536, -0.02304), "heavy": (0.01, 0.005)}
+#: Issue 12 item 3: targets (deg) at the task's friction, and table errors (m) at the 60 deg target.
+GRID_TARGETS = (20.0, 45.0, 70.0, 80.0)
+GRID_TABLES = (-0.003, 0.003)
+
+
+def grid_cells() -> list[dict[str, Any]]:
+    """Every episode of items 1 and 3's grids as env kwargs (seed 0 each), with its item."""
+    cells: list[dict[str, Any]] = []
+    for task, offsets in GRID_OFFSETS.items():
+        for offset in offsets:
+            for direction in ("cw", "ccw"):
+                for mu in GRID_FRICTIONS:
+                    cells.append({"item": 1, "task": task, "finger_offset": offset, "tilt_direction": direction,
+                                  "perturbation": {"friction": mu}})
+    for task in GRID_OFFSETS:
+        for target in GRID_TARGETS:
+            cells.append({"item": 3, "task": task, "target_angle_deg": target})
+        for table in GRID_TABLES:
+            for mu in (None, 0.4):
+                perturbation = {"table_z_offset": table} if mu is None else {"table_z_offset": table, "friction": mu}
+                cells.append({"item": 3, "task": task, "perturbation": perturbation})
+    return cells
+
+
+def run_grids(out: Path, agent_name: str = "qp_robust", seed: int = 0) -> dict[str, Any]:
+    """Items 1 and 3's grids (:func:`grid_cells`) with one agent: ``results.json`` and ``results.md`` in ``out``."""
+    agent = make_agent(agent_name)
+    cells = grid_cells()
+    record = run_record({"grids": "robust items 1 and 3", "agent": agent_name, "seed": seed,
+                         "config": getattr(agent, "config", None)})
+    rows = []
+    with progress_bar(len(cells), "robust grids", "episode") as bar:
+        for cell in cells:
+            kwargs = {k: v for k, v in cell.items() if k != "item"}
+            env = gym.make(ENV_ID, **kwargs)
+            try:
+                episode = run_episode(env, agent, seed, EpisodeDiagnostics())
+            finally:
+                env.close()
+            bar.update(1)
+            rows.append({**cell, "kind": failure_kind(episode), "success": episode["success"],
+                         "final_angle_deg": episode["final_angle_deg"], "max_edge_slip_mm": episode["max_edge_slip_mm"],
+                         "min_seal_margin": episode["min_seal_margin"],
+                         "degradations": episode.get("degradations", {})})
+    results = {"provenance": record, "agent": agent_name, "seed": seed, "cells": rows}
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "results.json").write_text(json.dumps(results, indent=2, default=_json_default))
+    (out / "results.md").write_text(grid_markdown(rows, agent_name))
+    return results
+
+
+def _cell_text(row: dict[str, Any]) -> str:
+    if row["success"]:
+        return f"ok ({row['final_angle_deg']:.1f}°, {row['max_edge_slip_mm']:.1f} mm)"
+    return f"**{row['kind']}** ({row['final_angle_deg']:.1f}°)"
+
+
+def grid_markdown(rows: list[dict[str, Any]], agent_name: str) -> str:
+    """Item 1 as a block x offset x direction by friction table; item 3 as one line per episode."""
+    lines = [f"# Issue 12's grids with `{agent_name}` (seed 0 per cell)\n",
+             "Item 1: the true friction per column, the agent told its preset's; each cell: the outcome "
+             "(final angle, largest edge slip).\n",
+             "| block, finger offset, direction | " + " | ".join(f"μ = {mu}" for mu in GRID_FRICTIONS) + " |",
+             "|---|" + "---|" * len(GRID_FRICTIONS)]
+    item1 = [r for r in rows if r["item"] == 1]
+    keys = list(dict.fromkeys((r["task"], r["finger_offset"], r["tilt_direction"]) for r in item1))
+    for task, offset, direction in keys:
+        cells = {r["perturbation"]["friction"]: r for r in item1
+                 if (r["task"], r["finger_offset"], r["tilt_direction"]) == (task, offset, direction)}
+        lines.append(f"| {task}, {1e3 * offset:+.2f} mm, {direction} | "
+                     + " | ".join(_cell_text(cells[mu]) for mu in GRID_FRICTIONS) + " |")
+    ok = sum(r["success"] for r in item1)
+    lines += ["", f"Item 1: {ok} of {len(item1)} cells succeed.", "",
+              "Item 3: targets at the task's friction; the table ±3 mm at the 60° target, at the task's friction "
+              "and at μ 0.4.\n", "| block | target (°) | perturbation | outcome |", "|---|---|---|---|"]
+    for r in (r for r in rows if r["item"] == 3):
+        lines.append(f"| {r['task']} | {r.get('target_angle_deg', 60.0):.0f} | {r.get('perturbation', {})} | "
+                     f"{_cell_text(r)} |")
+    return "\n".join(lines) + "\n"
+
+
+if __name__ == "__main__":
+    import argparse
+
+    parser = argparse.ArgumentParser(description="Issue 12's grids (items 1 and 3) with one agent.")
+    parser.add_argument("--out", type=Path, required=True)
+    parser.add_argument("--agent", default="qp_robust")
+    args = parser.parse_args()
+    print(grid_markdown(run_grids(args.out, args.agent)["cells"], args.agent))
