@@ -187,3 +187,37 @@ def test_the_base_agent_alone_on_a_distribution(tmp_path: Path) -> None:
     assert report["methods"] == [] and report["aggregate"] == {} and report["base"]["distribution"]["episodes"] == 2
     assert report["settings"]["ranges"]["friction"] == [0.2, 0.5]
     assert "friction 0.2-0.5" in (tmp_path / "o/rl_study.md").read_text()
+
+
+def test_a_gated_micro_study_records_where_its_gate_opened_and_its_closed_episodes_are_the_base_agents(
+        tmp_path: Path) -> None:
+    # evaluation episodes of the low-friction distribution: the gate opens in the first (the base's plan needs a
+    # widened bound at step 1), stays closed in the second (the base slips without a relaxation) and the third
+    settings = rl_study.study_settings(
+        base="qp_robust", seeds=[0], residual_steps=40, eval_every=20, eval_episodes=3, eval_seed=700_007,
+        nominal_episodes=1, burn_in_steps=20, learning_starts=10, net_arch=[8, 8], batch_size=8,
+        distribution="low_friction", start_eval=False, gate_alpha=0.2, runs_dir=str(tmp_path / "runs"))
+    assert rl_study.study_config("residual_gated", 0, settings).residual.gate == rl_study.DEFAULT_GATE
+    assert rl_study.study_config("residual_gated", 0, settings).residual.alpha == 0.2
+    assert rl_study.study_config("residual", 0, settings).residual.gate is None
+    rl_study.run_study(settings, tmp_path / "o", ["residual_gated"], allow_dirty=True)
+    raw = json.loads((tmp_path / "o/rl_study_raw/residual_gated_s0.json").read_text())
+    base = json.loads((tmp_path / "o/rl_study_raw/base.json").read_text())
+    assert [p["steps"] for p in raw["curve"]] == [20, 40]
+    final = raw["curve"][-1]["episodes"]
+    assert [e[rl_study.GATE_KEY] is not None for e in final] == [True, False, False]
+    assert set(base["episodes"][0]) == set(rl_study.EPISODE_KEYS)
+    assert base["episodes"][1]["failure_reasons"] == ["edge_slipped"]
+    for mine, theirs in zip(final[1:], base["episodes"][1:], strict=True):  # closed: the base's record, exactly
+        assert {k: v for k, v in mine.items() if k != rl_study.GATE_KEY} == theirs
+    assert raw["nominal"][0][rl_study.GATE_KEY] is None
+    assert {k: v for k, v in raw["nominal"][0].items() if k != rl_study.GATE_KEY} == base["nominal"][0]
+
+    report = json.loads((tmp_path / "o/rl_study.json").read_text())
+    seed = report["aggregate"]["residual_gated"]["per_seed"][0]
+    assert seed["gate"] | {"opened_at_median": None, "wins_opened": 0, "losses_opened": 0} == {
+        "opened": 1, "closed": 2, "closed_identical": 2, "opened_where_base_failed": 0, "base_failures": 1,
+        "wins_opened": 0, "losses_opened": 0, "opened_at_median": None, "nominal_opened": 0}
+    assert seed["nominal_identical_to_base"] == 1
+    page = (tmp_path / "o/rl_study.md").read_text()
+    assert "## Where the gate opened" in page and "gated residual SAC" in page

@@ -73,18 +73,26 @@ EVAL_SEED = 700_000  # evaluation episodes: seeds EVAL_SEED + i (training envs u
 NOMINAL_SEED = 800_000
 #: Share of nominal episodes in the residual_nominal method's training.
 NOMINAL_FRACTION = 0.25
-METHODS = ("scratch", "residual", "residual_nominal")
+METHODS = ("scratch", "residual", "residual_nominal", "residual_gated")
 #: The methods a study runs unless told otherwise.
 DEFAULT_METHODS = ("scratch", "residual")
 #: Residual methods: the base agent under a learned correction.
-RESIDUAL_METHODS = ("residual", "residual_nominal")
+RESIDUAL_METHODS = ("residual", "residual_nominal", "residual_gated")
+#: The residual_gated method's gate unless told otherwise (agents.rl.gate): closed until the base agent's control QP
+#: needs a relaxation the nominal task does not (a shorter step, a widened displacement bound, soft cones, the hold)
+#: while the reference runs.
+DEFAULT_GATE: dict[str, Any] = {"kind": "degradation", "open_on": ["step", "trust", "soft_cone", "hold"],
+                                "while_reference": True}
 #: The shipped training configs, in the checkout (``configs/train``; not part of the installed package).
 TRAIN_CONFIGS = Path(__file__).resolve().parents[2] / "configs" / "train"
 LABELS = {"scratch": "SAC from scratch", "residual": "residual SAC",
-          "residual_nominal": "residual SAC, nominal mixture", "base": "base agent"}
+          "residual_nominal": "residual SAC, nominal mixture", "residual_gated": "gated residual SAC",
+          "base": "base agent"}
 RAW_DIR = "rl_study_raw"
 #: The raw-results format this module writes and reads.
-RAW_FORMAT = 2
+RAW_FORMAT = 3
+#: The raw-results formats :func:`read_raw` reads: 2 lacks the episodes' non-terminal failure reasons.
+READABLE_FORMATS = (2, 3)
 #: Settings that say how the study runs, not what it computes: left out of the config hash.
 RUNTIME_KEYS = ("workers", "runs_dir", "progress", "ray")
 #: How a perturbation key reads on the page: label, unit shown, scale from SI.
@@ -92,21 +100,48 @@ RANGE_LABELS: dict[str, tuple[str, str, float]] = {
     "cup_stiffness_scale": ("cup stiffness", "x", 1.0), "table_z_offset": ("table height", " mm", 1e3),
     "pad_thickness": ("foam pad", " mm", 1e3), "mass_scale": ("block mass", " kg", LIGHT_MASS),
     "friction": ("friction", "", 1.0)}
-#: What an evaluation episode's raw record keeps (all of it deterministic; act() times are not).
-EPISODE_KEYS = ("seed", "success", "failure", "final_angle_deg", "final_error_deg", "return", "steps")
+#: What an evaluation episode's raw record keeps (all of it deterministic; act() times are not): besides the
+#: terminal ``failure``, ``failure_reasons`` (what stood against a success at the end, also without a termination:
+#: a slip of 2-5 mm, a lift over 1 mm, off target) and the episode's largest edge slip and lift.
+EPISODE_KEYS = ("seed", "success", "failure", "failure_reasons", "final_angle_deg", "final_error_deg",
+                "max_edge_slip_mm", "max_edge_lift_mm", "return", "steps")
+#: A gated agent's episodes also keep the step its gate opened at (None: closed throughout).
+GATE_KEY = "gate_opened_at"
 BOOTSTRAP_SAMPLES = 2000
 BOOTSTRAP_SEED = 0
 
 
 # ---------------------------------------------------------------------- evaluation
 def episode_record(episode: dict[str, Any]) -> dict[str, Any]:
-    """The deterministic part of an episode's summary: its seed and outcome."""
-    return {key: episode[key] for key in EPISODE_KEYS}
+    """The deterministic part of an episode's summary: its seed and outcome (and a gated agent's gate)."""
+    keys = EPISODE_KEYS + ((GATE_KEY,) if GATE_KEY in episode else ())
+    return {key: episode[key] for key in keys}
+
+
+class _EpisodeEnd:
+    """A run_episode callback keeping what the summary lacks: the last step's failure reasons and largest lift,
+    and, for a gated agent, the step its gate opened at."""
+
+    def __init__(self) -> None:
+        self.info: dict[str, Any] = {}
+        self.gate: Any = None
+
+    def __call__(self, step: dict[str, Any]) -> None:
+        self.info = step["info"]
+        self.gate = getattr(step["agent"], "gate", None)
+
+    def episode_summary(self, trace: dict[str, Any]) -> dict[str, Any]:
+        info = self.info
+        extra = {"failure_reasons": list(info["failure_reasons"]),
+                 "max_edge_lift_mm": float(1e3 * max(info["max_edge_lift"], 0.0))}
+        if self.gate is not None:
+            extra[GATE_KEY] = self.gate.opened_at
+        return extra
 
 
 def evaluate(agent: Any, env: Any, seeds: Sequence[int]) -> list[dict[str, Any]]:
     """Deterministic episodes of ``agent`` on ``env``, one per seed, as raw records."""
-    return [episode_record(e) for e in run_episodes(env, agent, seeds)]
+    return [episode_record(e) for e in run_episodes(env, agent, seeds, callback=_EpisodeEnd())]
 
 
 def _env(randomize: dict[str, Any] | None) -> Any:
@@ -196,9 +231,18 @@ def study_config(method: str, seed: int, settings: dict[str, Any]) -> Any:
     if method == "residual_nominal":  # the training mixture keeps the nominal task (agents.rl.mixture)
         data["env"]["nominal_fraction"] = settings.get("nominal_fraction", NOMINAL_FRACTION)
     if residual:
-        data["residual"] = {**data.get("residual", {}), "base": settings["base"], "alpha": settings["alpha"],
-                            "burn_in_steps": settings["burn_in_steps"]}
+        data["residual"] = {**data.get("residual", {}), "base": settings["base"],
+                            "alpha": method_alpha(settings, method), "burn_in_steps": settings["burn_in_steps"]}
+    if method == "residual_gated":
+        data["residual"]["gate"] = settings.get("gate") or DEFAULT_GATE
     return train_config_from_dict(data, where=f"study {method}")
+
+
+def method_alpha(settings: dict[str, Any], method: str) -> float:
+    """A residual method's scale: ``gate_alpha`` for the gated residual when set, else ``alpha``."""
+    if method == "residual_gated" and settings.get("gate_alpha") is not None:
+        return float(settings["gate_alpha"])
+    return float(settings["alpha"])
 
 
 def run_job(job: dict[str, Any]) -> dict[str, Any]:
@@ -210,6 +254,7 @@ def run_job(job: dict[str, Any]) -> dict[str, Any]:
     import torch as th
 
     th.set_num_threads(1)
+    from agents.rl.gate import make_gate
     from agents.rl.policy_agent import PolicyAgent
     from agents.rl.residual import make_base_agent
     from agents.rl.train import train
@@ -231,10 +276,12 @@ def run_job(job: dict[str, Any]) -> dict[str, Any]:
     if run_dir.exists():
         shutil.rmtree(run_dir)  # the study's own run from before
     eval_base = make_base_agent(settings["base"]) if method in RESIDUAL_METHODS else None
-    alpha = settings["alpha"] if method in RESIDUAL_METHODS else 0.0
+    alpha = method_alpha(settings, method) if method in RESIDUAL_METHODS else 0.0
+    gate_spec = config.residual.gate if config.residual is not None else None
 
     def make_agent(model: Any) -> PolicyAgent:
-        return PolicyAgent(model, model.get_vec_normalize_env(), base=eval_base, alpha=alpha, name=method)
+        return PolicyAgent(model, model.get_vec_normalize_env(), base=eval_base, alpha=alpha, name=method,
+                           gate=make_gate(gate_spec))
 
     # a zero-initialised residual's start is its base agent's episodes (the step-0 point is then the base's)
     start_is_base = method in RESIDUAL_METHODS and not settings.get("start_eval", True)
@@ -319,15 +366,47 @@ def _rates(episodes: Sequence[dict[str, Any]]) -> dict[str, Any]:
     errors = np.array([e["final_error_deg"] for e in episodes])
     failures: dict[str, int] = {}
     for e in episodes:
-        reason = e["failure"] or (None if e["success"] else "off_target")
-        if reason:
-            failures[reason] = failures.get(reason, 0) + 1
+        if e["success"]:
+            continue
+        reason = e["failure"]
+        if reason is None:  # no termination: what the record says stood against a success (format 3), or off target
+            reason = "+".join(e.get("failure_reasons") or ["off_target"])
+            if "failure_reasons" in e:
+                reason += " (no termination)"
+        failures[reason] = failures.get(reason, 0) + 1
     return {"episodes": len(episodes), "success_rate": float(np.mean([e["success"] for e in episodes])),
             "final_error_deg_mean": float(errors.mean()), "final_error_deg_median": float(np.median(errors)),
             "failures": dict(sorted(failures.items()))}
 
 
 # ---------------------------------------------------------------------- summary from the raw results
+def _outcome(episode: dict[str, Any]) -> dict[str, Any]:
+    """An episode's record without the gate's step: what the base agent's record of it holds."""
+    return {k: v for k, v in episode.items() if k != GATE_KEY}
+
+
+def identical_episodes(mine: Sequence[dict[str, Any]], base: Sequence[dict[str, Any]]) -> int:
+    """How many of the paired episodes have exactly the base agent's record (every float equal)."""
+    return sum(_outcome(a) == _outcome(b) for a, b in zip(mine, base, strict=True))
+
+
+def gate_report(final: Sequence[dict[str, Any]], nominal: Sequence[dict[str, Any]], base: dict[str, Any]) -> dict:
+    """A gated run's final policy: where its gate opened, and whether the closed-gate episodes are the base's."""
+    opened = [e[GATE_KEY] is not None for e in final]
+    closed = [(e, b) for e, b, o in zip(final, base["episodes"], opened, strict=True) if not o]
+    wins = sum(e["success"] and not b["success"] for e, b, o in zip(final, base["episodes"], opened, strict=True) if o)
+    losses = sum(b["success"] and not e["success"]
+                 for e, b, o in zip(final, base["episodes"], opened, strict=True) if o)
+    base_failed = [not b["success"] for b in base["episodes"]]
+    return {"opened": int(sum(opened)), "closed": len(closed),
+            "closed_identical": sum(_outcome(e) == _outcome(b) for e, b in closed),
+            "opened_where_base_failed": int(sum(o and f for o, f in zip(opened, base_failed, strict=True))),
+            "base_failures": int(sum(base_failed)), "wins_opened": int(wins), "losses_opened": int(losses),
+            "opened_at_median": (float(np.median([e[GATE_KEY] for e in final if e[GATE_KEY] is not None]))
+                                 if any(opened) else None),
+            "nominal_opened": sum(e.get(GATE_KEY) is not None for e in nominal)}
+
+
 def _with_start(run: dict[str, Any], base: dict[str, Any]) -> dict[str, Any]:
     """A run's raw results with its step-0 point: the base agent's episodes for a run that skipped it.
 
@@ -372,8 +451,12 @@ def aggregate(runs: list[dict[str, Any]], base: dict[str, Any]) -> dict[str, Any
             error = np.array([e["final_error_deg"] for e in final["episodes"]])
             success_diffs.append(success - base_success)
             error_diffs.append(error - base_error)
+            extra = {}
+            if any(GATE_KEY in e for e in final["episodes"]):
+                extra["gate"] = gate_report(final["episodes"], r["nominal"], base)
             per_seed.append({"seed": r["seed"], "steps": final["steps"], "distribution": _rates(final["episodes"]),
-                             "nominal": _rates(r["nominal"]),
+                             "nominal": _rates(r["nominal"]), **extra,
+                             "nominal_identical_to_base": identical_episodes(r["nominal"], base["nominal"]),
                              "vs_base": {**sign_test(success.astype(bool), base_success.astype(bool)),
                                          "success_diff": float(success_diffs[-1].mean()),
                                          "success_diff_ci95": list(paired_bootstrap(success_diffs[-1])),
@@ -398,6 +481,7 @@ def aggregate(runs: list[dict[str, Any]], base: dict[str, Any]) -> dict[str, Any
             "nominal_success_min": float(np.min([p["nominal"]["success_rate"] for p in per_seed])),
             "nominal_error_mean": float(np.mean([p["nominal"]["final_error_deg_mean"] for p in per_seed])),
             "nominal_error_max": float(np.max([p["nominal"]["final_error_deg_mean"] for p in per_seed])),
+            "nominal_identical_min": int(np.min([p["nominal_identical_to_base"] for p in per_seed])),
         }
     return out
 
@@ -451,8 +535,9 @@ def read_raw(raw_dir: str | Path) -> dict[str, Any]:
     if not manifest_file.is_file():
         raise FileNotFoundError(2, "no study manifest (a raw results folder holds manifest.json)", str(manifest_file))
     manifest = json.loads(manifest_file.read_text())
-    if manifest.get("format") != RAW_FORMAT:
-        raise ValueError(f"{manifest_file}: raw format {manifest.get('format')!r}, this code reads {RAW_FORMAT}")
+    if manifest.get("format") not in READABLE_FORMATS:
+        raise ValueError(f"{manifest_file}: raw format {manifest.get('format')!r}, this code reads "
+                         f"{list(READABLE_FORMATS)}")
     # a study stopped before its end: the finished runs, the others listed as missing
     runs = [json.loads((raw_dir / f"{name}.json").read_text()) for name in manifest["runs"]
             if (raw_dir / f"{name}.json").is_file()]
@@ -472,7 +557,7 @@ def summary(raw: dict[str, Any]) -> dict[str, Any]:
     manifest, base_raw = raw["manifest"], raw["base"]
     base = {"distribution": _rates(base_raw["episodes"]), "nominal": _rates(base_raw["nominal"])}
     agg = aggregate(raw["runs"], base_raw)
-    return {"format": RAW_FORMAT, "commit": manifest["provenance"]["commit"],
+    return {"format": manifest["format"], "commit": manifest["provenance"]["commit"],
             "dirty": manifest["provenance"]["dirty"], "config_hash": manifest["config_hash"],
             "settings": manifest["settings"], "methods": manifest["methods"], "base": base, "aggregate": agg,
             "verdicts": verdicts(agg, base), **({"missing_runs": raw["missing"]} if raw.get("missing") else {})}
@@ -491,7 +576,8 @@ def plot(agg: dict[str, Any], base: dict[str, Any], path: Path, title: str) -> N
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
-    colors = {"scratch": "tab:red", "residual": "tab:blue", "residual_nominal": "tab:green"}
+    colors = {"scratch": "tab:red", "residual": "tab:blue", "residual_nominal": "tab:green",
+              "residual_gated": "tab:purple"}
     for method, data in agg.items():
         steps = np.array([r["steps"] for r in data["curve"]]) / 1000.0
         for ax, key, scale in ((axes[0], "success", 100.0), (axes[1], "error", 1.0)):
@@ -585,6 +671,11 @@ def markdown(report: dict[str, Any], manifest: dict[str, Any], timing: dict[str,
            if set(RESIDUAL_METHODS) & set(report["methods"]) else "")
         + (f"; residual SAC trained on a mixture with {s.get('nominal_fraction', NOMINAL_FRACTION):.0%} nominal "
            "episodes (`agents.rl.mixture`)" if "residual_nominal" in report["methods"] else "")
+        + (f"; gated residual SAC (`agents.rl.gate`, scale {s.get('gate_alpha') or s['alpha']}): the residual acts "
+           "only from the first step at which the base agent's control QP needed one of the relaxations "
+           f"{', '.join((s.get('gate') or DEFAULT_GATE)['open_on'])} while the reference runs, for the rest of "
+           "that episode; until then the executed action is the base agent's own"
+           if "residual_gated" in report["methods"] else "")
         + (f". SAC with net_arch {s['net_arch']}, batch {s['batch_size']}, observation normalisation, "
            f"learning_starts {s['learning_starts']}, {s.get('n_envs', 1)} training env(s) per run"
            + "".join(f", {key} {s[key]}" for key in ("train_freq", "gradient_steps") if s.get(key) is not None)
@@ -638,8 +729,10 @@ def markdown(report: dict[str, Any], manifest: dict[str, Any], timing: dict[str,
             f"{a['nominal_success_mean']:.0%} (worst seed {a['nominal_success_min']:.0%}, mean error up to "
             f"{a['nominal_error_max']:.2f}°) against the base agent's {base['nominal']['success_rate']:.0%} "
             f"({base['nominal']['final_error_deg_mean']:.2f}°): "
-            + ("never below the base agent's success." if a["nominal_success_min"] >= base["nominal"]["success_rate"]
-               else "**below the base agent on some seed**."))
+            + ("never below the base agent's success" if a["nominal_success_min"] >= base["nominal"]["success_rate"]
+               else "**below the base agent on some seed**")
+            + f"; episodes identical to the base agent's (every recorded value): {a['nominal_identical_min']} of "
+            f"{s['nominal_episodes']} on the worst seed.")
     if "scratch_final_success" in v:
         lines.append(
             f"- SAC from scratch: {v['scratch_final_success']:.0%} after {v['scratch_steps']:,} steps; "
@@ -669,16 +762,33 @@ def markdown(report: dict[str, Any], manifest: dict[str, Any], timing: dict[str,
               "succeeds), the exact sign test's p, the paired success difference with its bootstrap 95% CI. "
               "Nominal task: success and mean final error.", "",
               "| method | seed | success | wins / losses | p | success diff (95% CI) | nominal success | "
-              "nominal error (°) |", "|---|---:|---:|---:|---:|---:|---:|---:|",
+              "nominal error (°) | nominal = base |", "|---|---:|---:|---:|---:|---:|---:|---:|---:|",
               f"| base agent | - | {bd['success_rate']:.0%} | - | - | - | {base['nominal']['success_rate']:.0%} | "
-              f"{base['nominal']['final_error_deg_mean']:.2f} |"]
+              f"{base['nominal']['final_error_deg_mean']:.2f} | - |"]
     for method in METHODS:
         for p in agg.get(method, {}).get("per_seed", []):
             vb = p["vs_base"]
             lines.append(f"| {LABELS[method]} | {p['seed']} | {p['distribution']['success_rate']:.0%} | "
                          f"{vb['wins']} / {vb['losses']} | {vb['p_value']:.3g} | "
                          f"{100 * vb['success_diff']:+.0f} pp {_pct_ci(vb['success_diff_ci95'])} | "
-                         f"{p['nominal']['success_rate']:.0%} | {p['nominal']['final_error_deg_mean']:.2f} |")
+                         f"{p['nominal']['success_rate']:.0%} | {p['nominal']['final_error_deg_mean']:.2f} | "
+                         f"{p['nominal_identical_to_base']} / {p['nominal']['episodes']} |")
+    gated = agg.get("residual_gated", {}).get("per_seed", [])
+    if gated:
+        lines += ["", "## Where the gate opened (gated residual, final policies)", "",
+                  "Per seed: the evaluation episodes whose gate opened (of them, where the base agent failed), the "
+                  "median step it opened at, wins / losses against the base agent among them, the closed-gate "
+                  "episodes whose record is the base agent's in every value, and the nominal episodes whose gate "
+                  "opened.", "",
+                  "| seed | opened | of them base failed | opened at (median step) | wins / losses there | "
+                  "closed = base | nominal opened |", "|---:|---:|---:|---:|---:|---:|---:|"]
+        for p in gated:
+            g = p["gate"]
+            at = "-" if g["opened_at_median"] is None else f"{g['opened_at_median']:g}"
+            lines.append(f"| {p['seed']} | {g['opened']} / {g['opened'] + g['closed']} | "
+                         f"{g['opened_where_base_failed']} / {g['base_failures']} | {at} | "
+                         f"{g['wins_opened']} / {g['losses_opened']} | {g['closed_identical']} / {g['closed']} | "
+                         f"{g['nominal_opened']} / {p['nominal']['episodes']} |")
     if manifest.get("notes"):
         lines += ["", "## Notes", ""] + [f"- {note}" for note in manifest["notes"]]
     lines += ["", "## Cost and scaling", ""]
@@ -745,7 +855,8 @@ def study_settings(base: str = "qp", seeds: Sequence[int] = (0, 1, 2), residual_
                    scratch_config: str | None = None, ray: str | None = None, n_envs: int = 1,
                    train_freq: int | None = None, gradient_steps: int | None = None,
                    nominal_fraction: float = NOMINAL_FRACTION, distribution: str = "study",
-                   start_eval: bool = True) -> dict[str, Any]:
+                   start_eval: bool = True, gate: dict[str, Any] | None = None,
+                   gate_alpha: float | None = None) -> dict[str, Any]:
     """The study's settings (recorded in its manifest; the command line's defaults).
 
     ``ray`` None runs the runs one after the other in this process; "local" or a cluster
@@ -759,7 +870,12 @@ def study_settings(base: str = "qp", seeds: Sequence[int] = (0, 1, 2), residual_
     evaluation before training: their step-0 point is then the base agent's episodes, which a
     zero-initialised residual reproduces bit for bit (it saves one evaluation per run).
     Without ``ray``, ``workers`` > 1 runs the runs in that many processes of this machine.
+    ``gate`` is the ``residual_gated`` method's gate (:mod:`agents.rl.gate`; None: :data:`DEFAULT_GATE`),
+    ``gate_alpha`` its residual scale (None: ``alpha``).
     """
+    from agents.rl.gate import make_gate
+
+    make_gate(gate or DEFAULT_GATE)  # a bad gate fails here, by name, before any run
     if n_envs < 1:
         raise ValueError(f"n_envs must be at least 1, got {n_envs}")
     if distribution not in DISTRIBUTIONS:
@@ -775,7 +891,7 @@ def study_settings(base: str = "qp", seeds: Sequence[int] = (0, 1, 2), residual_
         "ranges": DISTRIBUTIONS[distribution], "start_eval": start_eval,
         "residual_config": residual_config, "scratch_config": scratch_config,
         "n_envs": n_envs, "train_freq": train_freq, "gradient_steps": gradient_steps,
-        "nominal_fraction": nominal_fraction,
+        "nominal_fraction": nominal_fraction, "gate": dict(gate or DEFAULT_GATE), "gate_alpha": gate_alpha,
     }
 
 

@@ -5,7 +5,8 @@ saved by ``scripts/train.py``, its VecNormalize statistics (``X_vecnormalize.pkl
 beside ``X.zip``) and, from the run's ``config.yaml`` (beside the model or one folder
 up), the residual settings. The agent acts deterministically: for a residual model it
 asks its base agent, appends the base action to the observation, normalises it as in
-training and returns ``clip(a_base + alpha * a_res, -1, 1)``.
+training and returns ``clip(a_base + alpha * a_res, -1, 1)``; a gated residual
+(:mod:`agents.rl.gate`) returns the base action itself wherever its gate is closed.
 """
 
 from __future__ import annotations
@@ -21,7 +22,8 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.vec_env import VecNormalize
 
 from agents.base import Agent
-from agents.rl.residual import combine, make_base_agent, residual_observation
+from agents.rl.gate import DegradationGate, make_gate
+from agents.rl.residual import gated_action, make_base_agent, residual_observation
 from agents.rl.train import ALGOS, TrainConfig, train_config_from_dict, vecnormalize_path
 from suction_gym.config import load_yaml
 
@@ -35,23 +37,31 @@ class PolicyAgent:
         base: the base agent of a residual policy, or None for pure RL.
         alpha: the residual scale (residual policies).
         name: shown in logs.
+        gate: a residual policy's gate (:mod:`agents.rl.gate`), or None (ungated).
 
     After each :meth:`act`, ``info`` holds, for a residual policy, the base agent's
-    ``info`` (e.g. the QP agent's estimate) with ``base_action`` and ``residual_action``.
+    ``info`` (e.g. the QP agent's estimate) with ``base_action`` and ``residual_action``
+    (and ``gate`` for a gated one: where it is 0 the policy is not asked and
+    ``residual_action`` is zeros).
     """
 
     def __init__(self, model: BaseAlgorithm, vecnormalize: VecNormalize | None = None,
-                 base: Agent | None = None, alpha: float = 0.2, name: str = "rl") -> None:
+                 base: Agent | None = None, alpha: float = 0.2, name: str = "rl",
+                 gate: DegradationGate | None = None) -> None:
+        if gate is not None and base is None:
+            raise ValueError(f"{name}: a gate gates a residual: it needs a base agent")
         self.model = model
         self.vecnormalize = vecnormalize
         self.base = base
         self.alpha = float(alpha)
         self.name = name
+        self.gate = gate
         self.info: dict[str, Any] = {}
 
     def reset(self, env: Any) -> None:
-        """Reset the base agent (residual policies) and check the observation size."""
-        size = int(np.prod(env.observation_space.shape)) + (6 if self.base is not None else 0)
+        """Reset the base agent (residual policies) and the gate, and check the observation size."""
+        extra = 0 if self.base is None else 6 + (1 if self.gate is not None else 0)
+        size = int(np.prod(env.observation_space.shape)) + extra
         expected = int(np.prod(self.model.observation_space.shape))
         if size != expected:
             kind = "residual" if self.base is not None else "pure"
@@ -59,6 +69,8 @@ class PolicyAgent:
                              f"as a {kind} policy (a residual model needs --agent residual, and vice versa)")
         if self.base is not None:
             self.base.reset(env)
+        if self.gate is not None:
+            self.gate.reset(env)
         self.info = {}
 
     def _predict(self, x: NDArray[np.float64]) -> NDArray[np.float32]:
@@ -73,9 +85,16 @@ class PolicyAgent:
         if self.base is None:
             return np.clip(self._predict(obs), -1.0, 1.0)
         base_action = np.clip(np.asarray(self.base.act(obs), dtype=np.float32), -1.0, 1.0)
-        residual = self._predict(residual_observation(obs, base_action))
-        self.info = {**getattr(self.base, "info", {}), "base_action": base_action, "residual_action": residual}
-        return combine(base_action, residual, self.alpha)
+        base_info = getattr(self.base, "info", {})
+        gate = None if self.gate is None else self.gate.update(obs, base_info)
+        if gate == 0.0:  # closed: the base action itself, the policy not even asked
+            residual = np.zeros(6, dtype=np.float32)
+        else:
+            residual = self._predict(residual_observation(obs, base_action, gate))
+        self.info = {**base_info, "base_action": base_action, "residual_action": residual}
+        if gate is not None:
+            self.info["gate"] = gate
+        return gated_action(base_action, residual, self.alpha, gate)
 
 
 def find_run_config(model_path: str | Path) -> TrainConfig | None:
@@ -142,13 +161,14 @@ def load_policy_agent(model_path: str | Path | None, algo: str | None = None,
         raise ValueError(f"{path} is a residual model: use --agent residual")
     model = ALGOS[algo].load(str(path), device="cpu")
     vecnormalize = _load_vecnormalize(path, config)
-    base = None
+    base = gate = None
     alpha = 0.0
     if is_residual:
         assert config is not None and config.residual is not None
         base = make_base_agent(config.residual.base, **config.residual.base_kwargs)
         alpha = config.residual.alpha
-    return PolicyAgent(model, vecnormalize, base=base, alpha=alpha, name=f"{agent_name}:{path}")
+        gate = make_gate(config.residual.gate)
+    return PolicyAgent(model, vecnormalize, base=base, alpha=alpha, name=f"{agent_name}:{path}", gate=gate)
 
 
 def make_sac(model: str | None = None) -> PolicyAgent:

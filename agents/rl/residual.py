@@ -7,6 +7,10 @@ The observation is the environment's with ``a_base`` appended, so the residual p
 sees what the base agent is about to do; ``info`` reports the base, residual and
 executed actions. The base agent is reset with the environment on every reset and
 acts on the raw observation: it knows only what it knows without the wrapper.
+
+With a ``gate`` (:mod:`agents.rl.gate`) the residual acts only where the base agent's own
+confidence signals open it: while closed, the executed action is the base action itself
+and the episode is the base agent's bit for bit; the observation then ends with the gate (0 or 1).
 """
 
 from __future__ import annotations
@@ -20,6 +24,7 @@ from numpy.typing import NDArray
 
 from agents.base import Agent
 from agents.registry import AGENTS, BASE_AGENTS, AgentUnavailableError, agent_factory
+from agents.rl.gate import DegradationGate, make_gate
 
 DEFAULT_BASE = "qp"
 
@@ -46,9 +51,21 @@ def make_base_agent(name: str = DEFAULT_BASE, **kwargs: Any) -> Agent:
     return factory(None, **kwargs)
 
 
-def residual_observation(obs: NDArray[np.floating], base_action: NDArray[np.floating]) -> NDArray[np.float64]:
-    """The residual policy's input: the observation with the base action appended."""
-    return np.concatenate([np.asarray(obs, dtype=np.float64), np.asarray(base_action, dtype=np.float64)])
+def residual_observation(obs: NDArray[np.floating], base_action: NDArray[np.floating],
+                         gate: float | None = None) -> NDArray[np.float64]:
+    """The residual policy's input: the observation with the base action (and a gated residual's gate) appended."""
+    parts = [np.asarray(obs, dtype=np.float64), np.asarray(base_action, dtype=np.float64)]
+    if gate is not None:
+        parts.append(np.array([gate], dtype=np.float64))
+    return np.concatenate(parts)
+
+
+def gated_action(base_action: NDArray[np.float32], residual: NDArray[np.floating], alpha: float,
+                 gate: float | None) -> NDArray[np.float32]:
+    """The executed action: the base action itself where the gate is closed (0), else :func:`combine`."""
+    if gate is not None and gate == 0.0:
+        return np.array(base_action, dtype=np.float32)
+    return combine(base_action, residual, alpha * (1.0 if gate is None else gate))
 
 
 def combine(base_action: NDArray[np.floating], residual: NDArray[np.floating], alpha: float) -> NDArray[np.float32]:
@@ -65,17 +82,22 @@ class ResidualWrapper(gym.Wrapper):
         base: the base agent, or its name in :data:`agents.registry.BASE_AGENTS`.
         alpha: scale of the residual in units of the action range; 0.1-0.3 keeps the
             residual a correction while leaving room to fix a wrong model.
+        gate: a gate (:class:`~agents.rl.gate.DegradationGate`) or its config mapping, or
+            None: the residual acts at every step.
 
-    Observation: ``Box((n + 6,))``, the environment's observation then ``a_base``.
+    Observation: ``Box((n + 6,))``, the environment's observation then ``a_base`` (then
+    the gate, ``Box((n + 7,))``, with a gate).
     Action: ``Box(-1, 1, (6,), float32)``, the residual ``a_res``.
     ``info`` gains ``base_action``, ``residual_action`` and ``action`` (executed) on
-    each step, and ``base_action`` (for the first step) on reset.
+    each step (with a gate, ``gate``: the one that decided this step's action), and
+    ``base_action`` (for the first step) on reset.
 
     With :meth:`set_base_only` the residual is ignored (the base agent acts alone):
     the burn-in uses it to collect base-policy transitions.
     """
 
-    def __init__(self, env: gym.Env, base: Agent | str = DEFAULT_BASE, alpha: float = 0.2) -> None:
+    def __init__(self, env: gym.Env, base: Agent | str = DEFAULT_BASE, alpha: float = 0.2,
+                 gate: DegradationGate | dict[str, Any] | None = None) -> None:
         super().__init__(env)
         if not 0.0 < alpha <= 1.0:
             raise ValueError(f"alpha must be in (0, 1], got {alpha}")
@@ -88,14 +110,19 @@ class ResidualWrapper(gym.Wrapper):
         self.base = make_base_agent(base) if isinstance(base, str) else base
         self.alpha = float(alpha)
         self.base_only = False
+        self.gate = gate if gate is None or isinstance(gate, DegradationGate) else make_gate(gate)
         n = space.shape[0]
+        extra_low, extra_high = -np.ones(n), np.ones(n)
+        if self.gate is not None:
+            extra_low, extra_high = np.append(extra_low, 0.0), np.append(extra_high, 1.0)
         self.observation_space = spaces.Box(
-            low=np.concatenate([obs_space.low, -np.ones(n)]).astype(np.float64),
-            high=np.concatenate([obs_space.high, np.ones(n)]).astype(np.float64),
+            low=np.concatenate([obs_space.low, extra_low]).astype(np.float64),
+            high=np.concatenate([obs_space.high, extra_high]).astype(np.float64),
             dtype=np.float64,
         )
         self.action_space = spaces.Box(-1.0, 1.0, shape=space.shape, dtype=np.float32)
         self._base_action = np.zeros(n, dtype=np.float32)
+        self._gate_value: float | None = None
 
     def set_base_only(self, base_only: bool) -> None:
         """Ignore the residual (True) or add it (False); see the class docstring."""
@@ -107,11 +134,15 @@ class ResidualWrapper(gym.Wrapper):
             raise ValueError(f"base agent returned an action of shape {action.shape}, "
                              f"expected {self.action_space.shape}")
         self._base_action = np.clip(action, -1.0, 1.0)
-        return residual_observation(obs, self._base_action)
+        if self.gate is not None:
+            self._gate_value = self.gate.update(obs, getattr(self.base, "info", {}))
+        return residual_observation(obs, self._base_action, self._gate_value)
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         obs, info = self.env.reset(seed=seed, options=options)
         self.base.reset(self.env)
+        if self.gate is not None:
+            self.gate.reset(self.env)
         augmented = self._query_base(obs)
         info["base_action"] = self._base_action.copy()
         return augmented, info
@@ -123,11 +154,14 @@ class ResidualWrapper(gym.Wrapper):
         if not np.all(np.isfinite(residual)):
             raise ValueError(f"residual action must be finite, got {residual.tolist()}")
         base_action = self._base_action.copy()
-        executed = base_action.copy() if self.base_only else combine(base_action, residual, self.alpha)
+        gate = self._gate_value
+        executed = base_action.copy() if self.base_only else gated_action(base_action, residual, self.alpha, gate)
         obs, reward, terminated, truncated, info = self.env.step(executed)
         info["base_action"] = base_action
         info["residual_action"] = np.zeros_like(residual) if self.base_only else residual
         info["action"] = executed
+        if gate is not None:
+            info["gate"] = gate
         # also after the last step: the terminal observation is bootstrapped on truncation
         augmented = self._query_base(obs)
         return augmented, reward, terminated, truncated, info

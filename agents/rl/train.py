@@ -55,6 +55,7 @@ from torch import nn
 from tqdm import tqdm
 
 import suction_gym  # noqa: F401  (registers the environments)
+from agents.rl.gate import make_gate
 from agents.rl.mixture import NominalMixture
 from agents.rl.policies import CriticBurnIn, zero_init_policy
 from agents.rl.residual import DEFAULT_BASE, ResidualWrapper, make_base_agent
@@ -115,6 +116,8 @@ class ResidualConfig:
             residual's exploration (True) or the base action alone (False); see
             :class:`~agents.rl.policies.CriticBurnIn`.
         base_kwargs: keyword arguments of the base agent's constructor.
+        gate: a gate on the residual from the base agent's confidence (:mod:`agents.rl.gate`:
+            ``kind``, ``open_on``, ``while_reference``), or None: the residual acts at every step.
     """
 
     base: str = DEFAULT_BASE
@@ -122,6 +125,7 @@ class ResidualConfig:
     burn_in_steps: int = 0
     burn_in_explore: bool = False
     base_kwargs: dict[str, Any] = field(default_factory=dict)
+    gate: dict[str, Any] | None = None
 
 
 @dataclass(frozen=True)
@@ -207,6 +211,10 @@ class TrainConfig:
                 raise ConfigError(f"config.residual.alpha must be in (0, 1], got {self.residual.alpha}")
             if self.residual.burn_in_steps and self.algo == "ppo":
                 raise ConfigError("config.residual.burn_in_steps: the critic burn-in is for SAC and TD3, not PPO")
+            try:
+                make_gate(self.residual.gate)
+            except (TypeError, ValueError) as error:
+                raise ConfigError(f"config.residual.gate: {error}") from error
         algo_cls = ALGOS[self.algo]
         _check_kwargs(self.hyperparams, _accepted_kwargs(algo_cls) - _RESERVED, "config.hyperparams",
                       f"{algo_cls.__name__}")
@@ -306,7 +314,7 @@ def make_env(config: TrainConfig, randomize: Mapping[str, Any] | None = None) ->
         env = NominalMixture(env, gym.make(config.env.id, **config.env.kwargs), config.env.nominal_fraction)
     if config.residual is not None:
         base = make_base_agent(config.residual.base, **config.residual.base_kwargs)
-        env = ResidualWrapper(env, base, alpha=config.residual.alpha)
+        env = ResidualWrapper(env, base, alpha=config.residual.alpha, gate=make_gate(config.residual.gate))
     return env
 
 

@@ -22,6 +22,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from agents.experiments.rl_study import (
+    DEFAULT_GATE,
     DEFAULT_METHODS,
     DISTRIBUTIONS,
     EVAL_SEED,
@@ -58,6 +59,10 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--eval-seed", type=int, default=EVAL_SEED, help="first seed of the evaluation episodes")
     p.add_argument("--nominal-episodes", type=int, default=5)
     p.add_argument("--alpha", type=float, default=0.1)
+    p.add_argument("--gate-alpha", type=float, default=None,
+                   help="the gated residual's scale (residual_gated; default: --alpha)")
+    p.add_argument("--gate-open-on", nargs="+", default=None, metavar="DEGRADATION",
+                   help="the base's relaxations that open residual_gated's gate (default: step trust soft_cone hold)")
     p.add_argument("--burn-in-steps", type=int, default=2_000)
     p.add_argument("--learning-starts", type=int, default=500)
     p.add_argument("--net-arch", default="64,64", help="hidden layer sizes, comma-separated")
@@ -70,7 +75,9 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--residual-config", default=None, help="residual SAC config (configs/train/residual_sac.yaml)")
     p.add_argument("--scratch-config", default=None, help="from-scratch SAC config (configs/train/sac.yaml)")
     p.add_argument("--methods", nargs="+", default=list(DEFAULT_METHODS), choices=list(METHODS),
-                   help="residual_nominal: residual SAC trained on a mixture that keeps the nominal task")
+                   help="residual_nominal: residual SAC trained on a mixture that keeps the nominal task; "
+                        "residual_gated: a residual acting only where the base's confidence gate opens "
+                        "(agents.rl.gate)")
     p.add_argument("--base-only", action="store_true",
                    help="run the base agent alone on the distribution and the nominal task (no training runs)")
     p.add_argument("--nominal-fraction", type=float, default=NOMINAL_FRACTION,
@@ -123,15 +130,20 @@ def main(argv: Sequence[str] | None = None) -> int:
         raise UsageError(f"--workers must be at least 1, got {args.workers}")
     if args.ray is not None and not ray_available():
         raise UsageError('--ray needs the ray package: pip install -e ".[cluster]"')
-    settings = study_settings(
-        base=args.base, seeds=args.seeds, residual_steps=args.residual_steps, scratch_steps=args.scratch_steps,
-        eval_every=args.eval_every, eval_episodes=args.eval_episodes, eval_seed=args.eval_seed,
-        nominal_episodes=args.nominal_episodes, alpha=args.alpha, burn_in_steps=args.burn_in_steps,
-        learning_starts=args.learning_starts, net_arch=net_arch, batch_size=args.batch_size, workers=args.workers,
-        runs_dir=args.runs_dir, progress=args.progress, residual_config=args.residual_config,
-        scratch_config=args.scratch_config, ray=args.ray, n_envs=args.n_envs, train_freq=args.train_freq,
-        gradient_steps=args.gradient_steps, nominal_fraction=args.nominal_fraction,
-        distribution=args.distribution, start_eval=not args.no_start_eval)
+    try:
+        settings = study_settings(
+            base=args.base, seeds=args.seeds, residual_steps=args.residual_steps, scratch_steps=args.scratch_steps,
+            eval_every=args.eval_every, eval_episodes=args.eval_episodes, eval_seed=args.eval_seed,
+            nominal_episodes=args.nominal_episodes, alpha=args.alpha, burn_in_steps=args.burn_in_steps,
+            learning_starts=args.learning_starts, net_arch=net_arch, batch_size=args.batch_size, workers=args.workers,
+            runs_dir=args.runs_dir, progress=args.progress, residual_config=args.residual_config,
+            scratch_config=args.scratch_config, ray=args.ray, n_envs=args.n_envs, train_freq=args.train_freq,
+            gradient_steps=args.gradient_steps, nominal_fraction=args.nominal_fraction,
+            distribution=args.distribution, start_eval=not args.no_start_eval,
+            gate=None if args.gate_open_on is None else {**DEFAULT_GATE, "open_on": args.gate_open_on},
+            gate_alpha=args.gate_alpha)
+    except ValueError as error:
+        raise UsageError(str(error)) from error
     command = " ".join(argv if argv is not None else sys.argv[1:])
     try:
         files = run_study(settings, out, [] if args.base_only else args.methods, args.note, command,
