@@ -246,13 +246,15 @@ def test_training_is_deterministic_and_resumes(tmp_path: Path) -> None:
 
 
 # ---------------------------------------------------------------------- configs
-@pytest.mark.parametrize("name", ["sac", "ppo", "residual_sac"])
+@pytest.mark.parametrize("name", ["sac", "ppo", "residual_sac", "residual_sac_gated"])
 def test_shipped_configs_load(name: str) -> None:
     config = load_train_config(TRAIN_CONFIGS / f"{name}.yaml")
     assert config.env.randomize["cup_stiffness_scale"] == [0.5, 1.5]
-    if name == "residual_sac":
-        assert config.residual is not None and config.residual.base == "qp"
+    if name.startswith("residual_sac"):
+        assert config.residual is not None and config.residual.base == "qp_robust"
+        assert config.env.randomize["friction"] == [0.2, 0.5]  # the RL study's low_friction, where the base slips
         assert config.policy == "ZeroInitMlpPolicy"
+        assert (config.residual.gate is not None) == (name == "residual_sac_gated")
 
 
 @pytest.mark.parametrize(

@@ -137,6 +137,8 @@ def test_a_study_skipping_the_start_evaluation_in_processes_gives_the_serial_stu
                        allow_dirty=True)
     raw = json.loads((tmp_path / "b/rl_study_raw/residual_s0.json").read_text())
     assert raw["start_is_base"] and [p["steps"] for p in raw["curve"]] == [30, 60]  # no evaluation at step 0
+    # nor at the burn-in's end (step 30), where the actor is still zero: the serial full study evaluated it, the same
+    assert raw["curve"][0] == {"steps": 30, "base_by_construction": True}
     a, b = (json.loads((tmp_path / f"{x}/rl_study.json").read_text()) for x in "ab")
     assert a["aggregate"]["residual"]["curve"] == b["aggregate"]["residual"]["curve"]
     assert a["aggregate"]["residual"]["per_seed"] == b["aggregate"]["residual"]["per_seed"]

@@ -25,7 +25,7 @@ def _zoo(name: str) -> dict:
     return yaml.safe_load((ZOO / f"{name}.yml").read_text())[ENV_ID]
 
 
-@pytest.mark.parametrize("name", ["sac", "residual_sac"])
+@pytest.mark.parametrize("name", ["sac", "residual_sac", "residual_sac_gated"])
 def test_the_zoo_files_are_the_shipped_training_configs(name: str) -> None:
     zoo, ours = _zoo(name), load_yaml(REPO / "configs" / "train" / f"{name}.yaml")
     assert zoo["n_timesteps"] == ours["n_timesteps"]
@@ -35,28 +35,32 @@ def test_the_zoo_files_are_the_shipped_training_configs(name: str) -> None:
     assert eval(zoo["normalize"]) == ours["normalize"] | {"norm_reward": ours["normalize"].get("norm_reward", False)}
     policy_kwargs = eval(zoo["policy_kwargs"], {"dict": dict})
     assert policy_kwargs == ours["policy_kwargs"]
-    if name == "residual_sac":
+    if name.startswith("residual_sac"):
         residual = ours["residual"]
         assert zoo["policy"] == "agents.rl.policies.ZeroInitSACPolicy" and ours["policy"] == "ZeroInitMlpPolicy"
+        gate = {"gate": residual["gate"]} if "gate" in residual else {}
+        assert (name == "residual_sac_gated") == bool(gate)
         assert zoo["env_wrapper"] == [{"agents.rl.residual.ResidualWrapper": {"base": residual["base"],
-                                                                             "alpha": residual["alpha"]}}]
+                                                                             "alpha": residual["alpha"], **gate}}]
         assert zoo["callback"] == [{"agents.rl.policies.CriticBurnIn": {
             "burn_in_steps": residual["burn_in_steps"], "explore": residual["burn_in_explore"]}}]
 
 
 @pytest.mark.slow
 @pytest.mark.skipif(importlib.util.find_spec("rl_zoo3") is None, reason='rl_zoo3 is not installed (".[zoo]")')
-def test_residual_sac_through_the_zoo_starts_as_the_qp_agent(tmp_path: Path) -> None:
+@pytest.mark.parametrize("name", ["residual_sac", "residual_sac_gated"])
+def test_residual_sac_through_the_zoo_starts_as_the_qp_agent(tmp_path: Path, name: str) -> None:
     from stable_baselines3 import SAC
     from stable_baselines3.common.vec_env import VecNormalize
 
+    from agents.rl.gate import make_gate
     from agents.rl.policies import actor_is_zero
     from agents.rl.policy_agent import PolicyAgent
     from agents.rl.residual import make_base_agent
 
     steps = 300  # inside the shipped 5,000-step critic burn-in; the critic learns from step 100 on
     command = [sys.executable, "-m", "rl_zoo3.train", "--algo", "sac", "--env", ENV_ID, "--gym-packages",
-               "suction_gym", "--conf-file", str(ZOO / "residual_sac.yml"), "-n", str(steps), "-f", str(tmp_path),
+               "suction_gym", "--conf-file", str(ZOO / f"{name}.yml"), "-n", str(steps), "-f", str(tmp_path),
                "--seed", "0", "--eval-freq", "-1", "-params", "learning_starts:100", "batch_size:32"]
     environment = {**os.environ, "PYTHONPATH": os.pathsep.join([str(REPO), os.environ.get("PYTHONPATH", "")])}
     result = subprocess.run(command, capture_output=True, text=True, env=environment, timeout=1800, cwd=tmp_path)
@@ -69,19 +73,21 @@ def test_residual_sac_through_the_zoo_starts_as_the_qp_agent(tmp_path: Path) -> 
         import pickle
 
         vecnormalize: VecNormalize = pickle.load(file)
-    residual = PolicyAgent(model, vecnormalize, base=make_base_agent("qp"), alpha=0.1, name="zoo residual")
-    qp = make_base_agent("qp")
-    kwargs = _zoo("residual_sac")["env_kwargs"]
+    wrapper = _zoo(name)["env_wrapper"][0]["agents.rl.residual.ResidualWrapper"]
+    residual = PolicyAgent(model, vecnormalize, base=make_base_agent(wrapper["base"]), alpha=wrapper["alpha"],
+                           name="zoo residual", gate=make_gate(wrapper.get("gate")))
+    qp = make_base_agent(wrapper["base"])
+    kwargs = _zoo(name)["env_kwargs"]
     actions = {}
-    for name, agent in (("residual", residual), ("qp", qp)):
+    for label, agent in (("residual", residual), ("qp", qp)):
         env = gym.make(ENV_ID, **kwargs)
         obs, _ = env.reset(seed=3)
         agent.reset(env)
-        done, actions[name] = False, []
+        done, actions[label] = False, []
         while not done:
             action = agent.act(obs)
             obs, _, terminated, truncated, _ = env.step(action)
-            actions[name].append(np.asarray(action, dtype=np.float32))
+            actions[label].append(np.asarray(action, dtype=np.float32))
             done = terminated or truncated
     assert len(actions["residual"]) == len(actions["qp"]) > 5
     assert np.array_equal(np.array(actions["residual"]), np.array(actions["qp"]))  # the QP agent, bit for bit

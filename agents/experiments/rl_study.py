@@ -157,9 +157,13 @@ def _study_eval_callback(make_agent: Callable[[Any], Any], seeds: Sequence[int],
     """An SB3 callback evaluating the current policy on the fixed episodes every ``every`` steps.
 
     ``ranges`` is the distribution (default :data:`STUDY_RANGES`); ``at_start`` False skips the
-    evaluation before training (a zero-initialised residual's is its base agent's, by construction).
+    evaluation before training (a zero-initialised residual's is its base agent's, by construction)
+    and, at a later point, wherever the actor's last layer is still exactly zero (the critic burn-in
+    freezes the actor): such a point is recorded as ``{"steps": n, "base_by_construction": True}``.
     """
     from stable_baselines3.common.callbacks import BaseCallback
+
+    from agents.rl.policies import actor_is_zero
 
     class StudyEval(BaseCallback):
         def __init__(self) -> None:
@@ -171,6 +175,11 @@ def _study_eval_callback(make_agent: Callable[[Any], Any], seeds: Sequence[int],
 
         def _evaluate(self) -> None:
             if self.curve and self.curve[-1]["steps"] == self.num_timesteps:
+                return
+            if not at_start and actor_is_zero(self.model):
+                self.curve.append({"steps": int(self.num_timesteps), "base_by_construction": True})
+                print(f"{label} step {self.num_timesteps}: the actor is still zero: the base agent's episodes",
+                      flush=True)
                 return
             start = time.perf_counter()
             episodes = evaluate(make_agent(self.model), self.env, seeds)
@@ -233,8 +242,8 @@ def study_config(method: str, seed: int, settings: dict[str, Any]) -> Any:
     if residual:
         data["residual"] = {**data.get("residual", {}), "base": settings["base"],
                             "alpha": method_alpha(settings, method), "burn_in_steps": settings["burn_in_steps"]}
-    if method == "residual_gated":
-        data["residual"]["gate"] = settings.get("gate") or DEFAULT_GATE
+    if residual:  # only the gated method has a gate, whatever the residual config says
+        data["residual"]["gate"] = (settings.get("gate") or DEFAULT_GATE) if method == "residual_gated" else None
     return train_config_from_dict(data, where=f"study {method}")
 
 
@@ -412,11 +421,13 @@ def _with_start(run: dict[str, Any], base: dict[str, Any]) -> dict[str, Any]:
 
     A residual run with ``start_is_base`` did not evaluate before training: its actor's last
     layer is zero, so its deterministic action is the base agent's, bit for bit
-    (``tests/test_rl_study.py`` checks that the evaluated and the skipped start agree).
+    (``tests/test_rl_study.py`` checks that the evaluated and the skipped start agree). The same
+    holds for its points marked ``base_by_construction`` (the actor still zero at the burn-in's end).
     """
-    if not run.get("start_is_base") or (run["curve"] and run["curve"][0]["steps"] == 0):
-        return run
-    return {**run, "curve": [{"steps": 0, "episodes": base["episodes"]}, *run["curve"]]}
+    curve = [p if "episodes" in p else {"steps": p["steps"], "episodes": base["episodes"]} for p in run["curve"]]
+    if run.get("start_is_base") and not (curve and curve[0]["steps"] == 0):
+        curve = [{"steps": 0, "episodes": base["episodes"]}, *curve]
+    return {**run, "curve": curve}
 
 
 def aggregate(runs: list[dict[str, Any]], base: dict[str, Any]) -> dict[str, Any]:
@@ -429,6 +440,7 @@ def aggregate(runs: list[dict[str, Any]], base: dict[str, Any]) -> dict[str, Any
         if not mine:
             continue
         start_from_base = any(r.get("start_is_base") for r in mine)
+        by_construction = sorted({p["steps"] for r in mine for p in r["curve"] if p.get("base_by_construction")})
         mine = [_with_start(r, base) for r in mine]
         steps = sorted(set.intersection(*[{p["steps"] for p in r["curve"]} for r in mine]))
         rows = []
@@ -466,6 +478,7 @@ def aggregate(runs: list[dict[str, Any]], base: dict[str, Any]) -> dict[str, Any
         out[method] = {
             "seeds": [r["seed"] for r in mine], "curve": rows, "per_seed": per_seed,
             **({"start_from_base": True} if start_from_base else {}),
+            **({"base_by_construction_at": by_construction} if by_construction else {}),
             "final_vs_base": {"success_diff": float(seed_diffs.mean()),
                               "success_diff_ci95_episodes": list(paired_bootstrap(np.array(success_diffs))),
                               "success_diff_ci95_seeds": list(_t_interval(seed_diffs)),
@@ -757,6 +770,12 @@ def markdown(report: dict[str, Any], manifest: dict[str, Any], timing: dict[str,
             lines.append(f"| {LABELS[method]} | {row['steps']:,} | {row['success_mean']:.0%} ± "
                          f"{row['success_std']:.0%} | [{max(low, 0):.0%}, {min(high, 1):.0%}] | "
                          f"{row['success_min']:.0%} | {row['error_mean']:.2f} ± {row['error_std']:.2f} |")
+    for method in METHODS:
+        steps = agg.get(method, {}).get("base_by_construction_at")
+        if steps:
+            lines += ["", f"{LABELS[method]}: the points at {', '.join(f'{n:,}' for n in steps)} env steps are the "
+                      "base agent's episodes, not re-evaluated, on the seeds whose actor's last layer was still "
+                      "exactly zero there (checked on the weights at that step: the critic burn-in freezes the actor)."]
     lines += ["", "## Final policies per seed, against the base agent on the same episodes", "",
               "Distribution: success, wins / losses against the base agent (episodes only one of them "
               "succeeds), the exact sign test's p, the paired success difference with its bootstrap 95% CI. "

@@ -1,9 +1,9 @@
-# Residual SAC on the paper's QP agent (Silver et al. 2018), in rl-baselines3-zoo's format:
+# Residual SAC on the robust QP agent (Silver et al. 2018), in rl-baselines3-zoo's format:
 #   python -m rl_zoo3.train --algo sac --env suction_gym/BlockTilt-v0 --gym-packages suction_gym \
 #       --conf-file configs/train/zoo/residual_sac.yml
 # The same run as configs/train/residual_sac.yaml (agents.rl.train): the env is wrapped so that the
-# action is clip(a_qp + alpha a_res, -1, 1) with the QP agent's action in the observation, the actor's
-# last layer starts at zero (ZeroInitSACPolicy: the untrained agent is exactly the QP agent) and for
+# action is clip(a_base + alpha a_res, -1, 1) with qp_robust's action in the observation, the actor's
+# last layer starts at zero (ZeroInitSACPolicy: the untrained agent is exactly the base agent) and for
 # burn_in_steps only the critic learns (CriticBurnIn). Needs pip install -e ".[zoo]".
 suction_gym/BlockTilt-v0:
   n_timesteps: !!float 1e5
@@ -21,8 +21,8 @@ suction_gym/BlockTilt-v0:
   policy_kwargs: "dict(net_arch=[256, 256], initial_log_std=-1.0)"
   env_wrapper:
     - agents.rl.residual.ResidualWrapper:
-        base: qp
-        alpha: 0.1
+        base: qp_robust
+        alpha: 0.03
   callback:
     - agents.rl.policies.CriticBurnIn:
         burn_in_steps: 5000
@@ -33,5 +33,5 @@ suction_gym/BlockTilt-v0:
       cup_stiffness_scale: [0.5, 1.5]
       table_z_offset: [-0.003, 0.003]
       mass_scale: [0.926, 11.11]
-      friction: [0.5, 1.0]
+      friction: [0.2, 0.5]
       ft_bias: [[-0.3, -0.3, -0.3, -0.005, -0.005, -0.005], [0.3, 0.3, 0.3, 0.005, 0.005, 0.005]]
