@@ -59,9 +59,9 @@ def _config(args: argparse.Namespace, timestep: float | None = None) -> TaskConf
     return dataclasses.replace(config, control=dataclasses.replace(config.control, **changes))
 
 
-def _moving_raw(env: gym.Env, data: mujoco.MjData, action: np.ndarray) -> None:
-    """The env's set-points of ``action`` written into ``data``'s mocap wrist, a ``mj_step`` per chunk."""
-    scene, model = env.scene, env.model
+def _setpoints(env: gym.Env, data: mujoco.MjData, action: np.ndarray) -> list[tuple[np.ndarray, np.ndarray, int]]:
+    """The env's wrist set-points of ``action`` from ``data``'s mocap pose: (position, quaternion, physics steps)."""
+    scene = env.scene
     control = scene.config.control
     world_from_task = np.asarray(env.task.world_from_task)
     twist = action * env.task.action_scale
@@ -72,55 +72,72 @@ def _moving_raw(env: gym.Env, data: mujoco.MjData, action: np.ndarray) -> None:
     start_pos, start_quat = data.mocap_pos[mocap].copy(), data.mocap_quat[mocap].copy()
     every = scene.effector.interpolate_every
     n_move = max(1, int(round(control.motion_fraction * env.frame_skip)))
-    quat_step, quat = np.zeros(4), np.zeros(4)
+    quat_step = np.zeros(4)
+    setpoints = []
     done = 0
     while done < n_move:
         chunk = min(every, n_move - done)
         fraction = (done + chunk) / n_move
-        data.mocap_pos[mocap] = start_pos + fraction * delta_position
+        if control.motion_profile == "smoothstep":
+            fraction = fraction * fraction * (3.0 - 2.0 * fraction)
+        quat = np.zeros(4)
         mujoco.mju_axisAngle2Quat(quat_step, axis, fraction * angle)
         mujoco.mju_mulQuat(quat, quat_step, start_quat)
-        data.mocap_quat[mocap] = quat
-        mujoco.mj_step(model, data, nstep=chunk)
+        setpoints.append((start_pos + fraction * delta_position, quat, chunk))
         done += chunk
     if env.frame_skip > done:
-        mujoco.mj_step(model, data, nstep=env.frame_skip - done)
+        setpoints.append((setpoints[-1][0], setpoints[-1][1], env.frame_skip - done))
+    return setpoints
 
 
-def _overhead(args: argparse.Namespace, actions: np.ndarray,
-              timestep: float | None = None) -> tuple[float, float, float]:
-    """(new env.step / raw still, python env.step / raw still, raw moving / raw still), resets untimed."""
+def _moving_raw(model: mujoco.MjModel, data: mujoco.MjData, mocap: int,
+                setpoints: list[tuple[np.ndarray, np.ndarray, int]]) -> None:
+    """Raw physics through precomputed set-points: the mocap wrist written, a ``mj_step`` per chunk."""
+    mocap_pos, mocap_quat = data.mocap_pos[mocap], data.mocap_quat[mocap]
+    for position, quat, steps in setpoints:
+        mocap_pos[:] = position
+        mocap_quat[:] = quat
+        mujoco.mj_step(model, data, nstep=steps)
+
+
+STEPPINGS = ("compiled", "rollout", "python")
+
+
+def _overhead(args: argparse.Namespace, actions: np.ndarray, timestep: float | None = None) -> dict[str, float]:
+    """Each stepping's env.step and the raw moving wrist over the raw still wrist, resets untimed."""
     config = _config(args, timestep)
-    new, old = (gym.make("suction_gym/BlockTilt-v0", task=config).unwrapped for _ in range(2))
-    old.scene.stepping = "python"
-    model, data = new.model, new.data
+    envs = {stepping: gym.make("suction_gym/BlockTilt-v0", task=config).unwrapped for stepping in STEPPINGS}
+    for stepping, env in envs.items():
+        env.scene.stepping = stepping
+        env.reset(seed=0)
+    first = envs[STEPPINGS[0]]
+    model, data = first.model, first.data
     raw_data = mujoco.MjData(model)
     spec = mujoco.mjtState.mjSTATE_INTEGRATION
     state = np.empty(mujoco.mj_stateSize(model, spec))
     clock = time.thread_time
-    t_new = t_old = t_raw = t_moving = 0.0
-    new.reset(seed=0)
-    old.reset(seed=0)
+    times = dict.fromkeys(("raw", "moving", *STEPPINGS), 0.0)
     for action in actions:
         mujoco.mj_getState(model, data, state, spec)
         mujoco.mj_setState(model, raw_data, state, spec)
         start = clock()
-        mujoco.mj_step(model, raw_data, nstep=new.frame_skip)
-        t_raw += clock() - start
+        mujoco.mj_step(model, raw_data, nstep=first.frame_skip)
+        times["raw"] += clock() - start
         mujoco.mj_setState(model, raw_data, state, spec)
+        setpoints = _setpoints(first, raw_data, np.clip(action, -1.0, 1.0))  # not timed: not physics
         start = clock()
-        _moving_raw(new, raw_data, np.clip(action, -1.0, 1.0))
-        t_moving += clock() - start
-        start = clock()
-        _, _, terminated, truncated, _ = new.step(action)
-        t_new += clock() - start
-        start = clock()
-        old.step(action)
-        t_old += clock() - start
-        if terminated or truncated:
-            new.reset(seed=0)
-            old.reset(seed=0)
-    return t_new / t_raw, t_old / t_raw, t_moving / t_raw
+        _moving_raw(model, raw_data, first.ids.wrist_mocap, setpoints)
+        times["moving"] += clock() - start
+        done = False
+        for stepping, env in envs.items():  # in lockstep: the same trajectory, bit for bit
+            start = clock()
+            _, _, terminated, truncated, _ = env.step(action)
+            times[stepping] += clock() - start
+            done = terminated or truncated
+        if done:
+            for env in envs.values():
+                env.reset(seed=0)
+    return {key: value / times["raw"] for key, value in times.items() if key != "raw"}
 
 
 def _throughput(env: gym.Env, actions: np.ndarray) -> float:
@@ -176,15 +193,14 @@ def main() -> None:
           f"{args.steps} steps x {args.repeats} repeats, thread CPU time")
     timesteps = [None, *args.timestep]
     label = {dt: f"dt {(preset.control.timestep if dt is None else dt) * 1e3:g} ms" for dt in timesteps}
-    ratios: dict[float | None, list[tuple[float, float, float]]] = {dt: [] for dt in timesteps}
+    ratios: dict[float | None, list[dict[str, float]]] = {dt: [] for dt in timesteps}
     rates: dict[str, list[float]] = {name: [] for name in envs}
     for repeat in range(args.repeats):  # interleaved: every figure sees the same machine load
         line = []
         for dt in timesteps:
             ratios[dt].append(_overhead(args, actions, dt))
-            r_new, r_old, r_moving = ratios[dt][-1]
-            line.append(f"{label[dt]}: env/raw still rollout {r_new:.3f}, python {r_old:.3f}, "
-                        f"raw moving {r_moving:.3f}")
+            line.append(f"{label[dt]}: env/raw still " + ", ".join(f"{key} {value:.3f}"
+                                                                   for key, value in ratios[dt][-1].items()))
         for name, env in envs.items():
             rates[name].append(_throughput(env, pusher_actions if name.startswith("Pusher") else actions))
         print(f"repeat {repeat}: " + "; ".join(line) + "; " + ", ".join(f"{name} {rates[name][-1]:.0f}/s"
@@ -193,16 +209,21 @@ def main() -> None:
     def summary(values: list[float], fmt: str) -> str:
         return f"{np.median(values):{fmt}} [{min(values):{fmt}}, {max(values):{fmt}}]"
 
+    described = {"compiled": "one compiled call per period", "rollout": "one mujoco.rollout per period",
+                 "python": "chunk by chunk in Python"}
     for dt in timesteps:
-        new, old, moving = (np.array(column) for column in zip(*ratios[dt], strict=True))
+        column = {key: np.array([r[key] for r in ratios[dt]]) for key in ratios[dt][0]}
+        moving = column["moving"]
         print(f"\noverhead at {label[dt]}: env.step / (raw mj_step x frame_skip), median [range]"
-              "    wrist still     same set-points")
-        print(f"  stepping='rollout' (one MuJoCo call per period)  {summary(list(new), '.3f')}  "
-              f"{summary(list(new / moving), '.3f')}   (goal <= 1.20)")
-        print(f"  stepping='python'  (chunk by chunk, before)      {summary(list(old), '.3f')}  "
-              f"{summary(list(old / moving), '.3f')}")
-        print(f"  raw, wrist moving through the set-points         {summary(list(moving), '.3f')}")
-        print(f"  env.step python / rollout                        {summary(list(old / new), '.3f')}")
+              "          wrist still             same set-points")
+        for stepping in STEPPINGS:
+            goal = "   (goal <= 1.20)" if stepping == STEPPINGS[0] else ""
+            print(f"  stepping={stepping!r:10s} ({described[stepping]:30s})  {summary(list(column[stepping]), '.3f')}"
+                  f"  {summary(list(column[stepping] / moving), '.3f')}{goal}")
+        print(f"  raw, wrist moving through the set-points                {summary(list(moving), '.3f')}")
+        for stepping in STEPPINGS[1:]:
+            relative = summary(list(column[stepping] / column["compiled"]), ".3f")
+            print(f"  env.step {stepping} / compiled {'':30s}{relative}")
     print("\nthroughput: env steps per CPU second, resets included, median [range]")
     reference = rates[next(iter(envs))]
     for name, values in rates.items():

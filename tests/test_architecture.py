@@ -85,12 +85,17 @@ def _private_names_defined(path: Path) -> set[str]:
     return set(re.findall(r"def (_[a-z]\w*)", text)) | set(re.findall(r"self\.(_[a-z]\w*)\s*[:=]", text))
 
 
+#: third-party private names one module may read: MuJoCo's bindings expose a struct's C address as ``_address``
+#: (their interop handle, asserted by their own tests), which the compiled step hands to MuJoCo's C functions
+THIRD_PARTY_PRIVATE = {"suction_gym/sim/kernels.py": {"_address"}}
+
+
 @pytest.mark.parametrize("folder", PACKAGES)
 def test_no_private_access_across_modules(folder: str) -> None:
     """``obj._x`` is allowed only for names the same module defines (its own class's instances)."""
     offenders = []
     for path in _python_files(folder):
-        own = _private_names_defined(path)
+        own = _private_names_defined(path) | THIRD_PARTY_PRIVATE.get(str(path.relative_to(ROOT)), set())
         visitor = _ForeignPrivateAccess()
         visitor.visit(ast.parse(path.read_text(), filename=str(path)))
         for line, expression in visitor.hits:

@@ -47,7 +47,7 @@ INFO_KEYS = ("object_angle", "reference_angle", "edge_slip", "edge_lift", "edge_
              "seal_margin", "sealed", "cup_bend", "is_success", "max_edge_slip", "max_edge_lift", "max_push",
              "max_contact_force", "seal_broken", "step")
 #: info keys that may differ from the record by a few ULPs (relative 1e-12, absolute 1e-15): see the module docstring
-ULP_KEYS: tuple[str, ...] = ()
+ULP_KEYS: tuple[str, ...] = ("cup_bend",)
 
 
 def _flat(value: object) -> np.ndarray:

@@ -1,4 +1,5 @@
-"""The scene's one-call stepping (``stepping="rollout"``) against the chunk-by-chunk Python loop, bit for bit."""
+"""The scene's compiled and one-call steppings (``stepping="compiled"``, ``"rollout"``) against the chunk-by-chunk
+Python loop, bit for bit."""
 
 from __future__ import annotations
 
@@ -34,18 +35,21 @@ def _trajectory(stepping: str, actions: np.ndarray, **kwargs) -> list[np.ndarray
     # the seal breaks within a period: the rollout's record sees it and the period is re-run chunk by chunk
     ({"task": "heavy", "finger_offset": 0.012}, np.tile([0.0, 0.0, 0.4, 0.0, 0.0, 0.0], (13, 1))),
 ])
-def test_rollout_stepping_is_bitwise_the_python_loop(kwargs: dict, actions: np.ndarray) -> None:
-    fast, slow = _trajectory("rollout", actions, **kwargs), _trajectory("python", actions, **kwargs)
+@pytest.mark.parametrize("stepping", ["rollout", "compiled"])
+def test_one_call_stepping_is_bitwise_the_python_loop(stepping: str, kwargs: dict, actions: np.ndarray) -> None:
+    fast, slow = _trajectory(stepping, actions, **kwargs), _trajectory("python", actions, **kwargs)
     assert len(fast) == len(slow)
     for k, (a, b) in enumerate(zip(fast, slow, strict=True)):
-        np.testing.assert_array_equal(a, b, err_msg=f"entry {k} differs between the two steppings")
+        np.testing.assert_array_equal(a, b, err_msg=f"entry {k} differs between {stepping} and the python loop")
     broken = [entry[2] for entry in fast[5::10]]  # info["seal_broken"] after every step
     assert any(broken) == ("task" in kwargs), "the heavy lift breaks the seal, the others keep it"
 
 
-def test_rollout_keeps_the_data_warning_counters() -> None:
+@pytest.mark.parametrize("stepping", ["rollout", "compiled"])
+def test_one_call_stepping_keeps_the_data_warning_counters(stepping: str) -> None:
     env = gym.make(ENV_ID)
     u = env.unwrapped
+    u.scene.stepping = stepping
     env.reset(seed=0)
     u.data.warning.number[2] = 3
     u.data.warning.lastinfo[2] = 17
@@ -55,14 +59,15 @@ def test_rollout_keeps_the_data_warning_counters() -> None:
 
 def test_the_point_finger_steps_chunk_by_chunk() -> None:
     actions = np.random.default_rng(2).uniform(-0.3, 0.3, size=(6, 6))
-    fast = _trajectory("rollout", actions, effector="point_finger")
     slow = _trajectory("python", actions, effector="point_finger")
-    for a, b in zip(fast, slow, strict=True):
-        np.testing.assert_array_equal(a, b)
+    for stepping in ("rollout", "compiled"):
+        fast = _trajectory(stepping, actions, effector="point_finger")
+        for a, b in zip(fast, slow, strict=True):
+            np.testing.assert_array_equal(a, b)
 
 
 def test_an_unknown_stepping_is_refused() -> None:
     scene = gym.make(ENV_ID).unwrapped.scene
     with pytest.raises(ValueError, match="stepping"):
         scene.stepping = "numba"
-    assert scene.stepping == "rollout"
+    assert scene.stepping == "compiled", "the compiled stepping is the default where numba is installed"

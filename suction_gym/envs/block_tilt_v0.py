@@ -268,6 +268,7 @@ class BlockTiltEnv(MujocoEnv):
         self._off_axis_limit = np.deg2rad(failure.off_axis_deg)
         self._success_tolerance = np.deg2rad(failure.success_tolerance_deg)
         self._last_obs = np.zeros(OBSERVATION_SIZE)
+        self._fresh_truth: NDArray[np.float64] | None = None  # the truth the last observation's call computed
         #: the F/T's free-space reading at the approach's tare (N, N m; None for the instant start)
         self.free_space_reading: NDArray[np.float64] | None = None
         self._reset_extremes()
@@ -319,9 +320,16 @@ class BlockTiltEnv(MujocoEnv):
 
     def step(self, action: NDArray[np.floating]) -> tuple[NDArray[np.float64], float, bool, bool, dict[str, Any]]:
         """Move the wrist by the scaled twist increment over one control period."""
-        action = checked_action(action)  # finite from here: the two ufuncs are np.clip's result, cheaper
-        twist = np.minimum(np.maximum(action, -1.0), 1.0) * self._action_scale
-        self.scene.move_wrist(self._world_from_task @ twist[:3], self._world_from_task @ twist[3:])
+        scene = self.scene
+        if scene.compiled_truth:  # the same step in one compiled call (Scene.step_action)
+            array = np.asarray(action, dtype=np.float64)
+            if array.shape != (6,) or not scene.step_action(array, self._action_scale):
+                checked_action(action)  # raises the error of a wrong shape or a value not finite: nothing moved
+                raise AssertionError("unreachable: the compiled step refused a finite action")
+        else:
+            action = checked_action(action)  # finite from here: the two ufuncs are np.clip's result, cheaper
+            twist = np.minimum(np.maximum(action, -1.0), 1.0) * self._action_scale
+            scene.move_wrist(self._world_from_task @ twist[:3], self._world_from_task @ twist[3:])
         self._step_count += 1
         obs = self._get_obs()
         self._last_obs = obs
@@ -337,6 +345,11 @@ class BlockTiltEnv(MujocoEnv):
     # ------------------------------------------------------------------ observation
     def _get_obs(self) -> NDArray[np.float64]:
         scene = self.scene
+        if scene.compiled_truth:  # the same values and the step's truth in one compiled call (_get_info reads it)
+            obs = np.empty(OBSERVATION_SIZE)
+            self._fresh_truth = scene.observe_and_truth(obs, self.np_random, self.task.reference_angle(
+                self._step_count + 1), self._step_count / self.max_episode_steps)
+            return obs
         position, quat = scene.wrist_pose_task()
         wrench = scene.read_ft(self.np_random)
         obs = np.empty(OBSERVATION_SIZE)
@@ -363,13 +376,29 @@ class BlockTiltEnv(MujocoEnv):
         """Ground truth of the step from the scene: angle, edge slip and forces, contact wrench, failure."""
         limits = self.config.failure
         scene = self.scene
-        angle, off_axis = scene.tilt()
-        edge = scene.edge_points_world().tolist()
-        slip = scene.edge_slip(edge)
-        lift = scene.edge_lift(edge)
-        contact_wrench = scene.contact_wrench()
-        sealed = scene.sealed()
-        seal_margin = scene.seal_margin(contact_wrench)
+        if scene.compiled_truth:  # the values of the accessors below, from one compiled call (the bend: to ULPs)
+            truth, self._fresh_truth = self._fresh_truth, None
+            if truth is None:  # no observation since the last step: the truth alone, no noise drawn
+                truth = scene.observe_and_truth(np.empty(OBSERVATION_SIZE), None, 0.0, 0.0)
+            values = truth.tolist()
+            angle, off_axis, fx, fy, fz = values[0:5]
+            seal_margin, cup_bend = values[8], values[9]
+            edge = [values[12:15], values[15:18]]
+            lift, sealed = values[18], values[19] != 0.0
+            slip = scene.edge_slip(edge)
+            contact_wrench = truth[2:8].copy()
+            edge_normal_forces = truth[10:12].copy()
+        else:
+            angle, off_axis = scene.tilt()
+            edge = scene.edge_points_world().tolist()
+            slip = scene.edge_slip(edge)
+            lift = scene.edge_lift(edge)
+            contact_wrench = scene.contact_wrench()
+            sealed = scene.sealed()
+            seal_margin = scene.seal_margin(contact_wrench)
+            edge_normal_forces = scene.edge_normal_forces(edge)
+            cup_bend = scene.cup_bend()
+            fx, fy, fz = contact_wrench[:3].tolist()
         if self._failure is None:
             if scene.seal_broke:
                 self._failure = "seal_broken"
@@ -379,7 +408,6 @@ class BlockTiltEnv(MujocoEnv):
                 self._failure = "edge_slipped"
             elif angle > self._fall_angle or off_axis > self._off_axis_limit:
                 self._failure = "block_fell"
-        fx, fy, fz = contact_wrench[:3].tolist()
         self._max_slip = max(self._max_slip, slip)
         self._max_lift = max(self._max_lift, lift)
         self._max_push = max(self._max_push, fz)
@@ -392,12 +420,12 @@ class BlockTiltEnv(MujocoEnv):
             "reference_angle": self.task.reference_angle(self._step_count),
             "edge_slip": slip,
             "edge_lift": lift,
-            "edge_normal_forces": scene.edge_normal_forces(edge),
+            "edge_normal_forces": edge_normal_forces,
             "contact_wrench": contact_wrench,
             "seal_wrench": contact_wrench,  # deprecated alias of contact_wrench, kept for v0
             "seal_margin": seal_margin,
             "sealed": sealed,
-            "cup_bend": scene.cup_bend(),
+            "cup_bend": cup_bend,
             "is_success": bool(reference_done and not reasons),
             "failure_reasons": reasons,
             "max_edge_slip": self._max_slip,

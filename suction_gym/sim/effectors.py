@@ -161,6 +161,15 @@ class Effector(ABC):
         """Break the hold once its limits are exceeded (and set :attr:`seal_broke`); True when it broke now."""
         return False
 
+    def seal_signals(self) -> tuple[int, NDArray[np.uint8], Array, Array, Array, Array, Array]:
+        """What a compiled seal check reads (:func:`~suction_gym.sim.kernels.step_period`), views bound once.
+
+        ``(seal equality or -1, eq_active, contact wrench sensor, the lip's world z in its axes,
+        A, A_weight, b)``: the seal breaks where ``A contact + A_weight z > b`` in a row. No hold: -1.
+        """
+        return (-1, self.scene.data.eq_active, self._contact, self._world_z, np.zeros((0, 6)), np.zeros((0, 3)),
+                np.zeros(0))
+
     def seal_exceeded(self, sensordata: Array) -> bool:
         """Whether any row of recorded ``sensordata`` (steps x nsensordata) leaves the hold's limits.
 
@@ -325,6 +334,10 @@ class SuctionCup(Effector):
             self.seal_broke = True
             return True
         return False
+
+    def seal_signals(self) -> tuple[int, NDArray[np.uint8], Array, Array, Array, Array, Array]:
+        return (self.seal_eq, self._eq_active, self._contact, self._world_z, np.ascontiguousarray(self._seal_A),
+                np.ascontiguousarray(self._seal_A_weight), np.ascontiguousarray(self._seal_b))
 
     def seal_exceeded(self, sensordata: Array) -> bool:
         if not self._eq_active[self.seal_eq]:

@@ -23,6 +23,7 @@ from numpy.typing import NDArray
 
 from suction_gym.config import ConfigError
 from suction_gym.perturbations import PERTURBATION_SPECS, Perturbation
+from suction_gym.sim import kernels
 from suction_gym.sim.effectors import Effector
 from suction_gym.sim.model_builder import PAD_JOINTS, SceneIds, build_spec
 from suction_gym.sim.sensor import ForceTorqueSensor
@@ -43,13 +44,15 @@ class Scene:
         seal_check_every: physics steps between seal checks (the preset's by default).
 
     Attributes:
-        stepping: (settable) how :meth:`move_wrist` and :meth:`run` step the physics. ``"rollout"``
-            (the default) hands a whole run of physics steps with its wrist set-points to
+        stepping: (settable) how :meth:`move_wrist` and :meth:`run` step the physics. ``"compiled"``
+            (the default where numba is installed) runs the chunk-by-chunk loop in one compiled call
+            that steps MuJoCo's C library and checks the seal at its steps (:mod:`suction_gym.sim.kernels`).
+            ``"rollout"`` (the default without numba) hands a whole run of physics steps with its wrist set-points to
             MuJoCo in one call (``mujoco.rollout``), checks the seal on the sensor values
             MuJoCo recorded at the check steps, and re-runs the period chunk by chunk
             only when the seal broke in it. ``"python"`` steps chunk by chunk in Python
-            (a set-point, ``mj_step`` of the chunk, a seal check). Both give bitwise the
-            same trajectory (the one-call check is the same test batched, equal to
+            (a set-point, ``mj_step`` of the chunk, a seal check). All three give bitwise the
+            same trajectory (the compiled and the one-call checks are the same test, equal to
             rounding: only a check within rounding of the seal's limit could tell them
             apart). An effector with set-point hooks (the point finger) and the
             calibration rig's scene always step chunk by chunk.
@@ -108,8 +111,12 @@ class Scene:
         self._mocap_quat = self.data.mocap_quat[mocap]
         self._quat_buffer = np.zeros(4)
         self._x_axis = np.array([1.0, 0.0, 0.0])
-        self.stepping = "rollout"
+        if not rig:
+            self._block_xpos = self.data.xpos[ids.block_body]
+            self._block_from_world = self.data.xmat[ids.block_body].reshape(3, 3).T  # world_from_block.T
+        self.stepping = "compiled" if kernels.AVAILABLE else "rollout"
         self._bind_rollout()
+        self._bind_compiled()
 
     def _plan_motion(self) -> None:
         """The wrist's set-points within one control period: (fraction of the motion, physics steps)."""
@@ -149,13 +156,108 @@ class Scene:
 
     @stepping.setter
     def stepping(self, value: str) -> None:
-        if value not in ("rollout", "python"):
-            raise ValueError(f"stepping must be 'rollout' or 'python', got {value!r}")
+        if value not in ("compiled", "rollout", "python"):
+            raise ValueError(f"stepping must be 'compiled', 'rollout' or 'python', got {value!r}")
+        if value == "compiled" and not kernels.AVAILABLE:
+            raise ValueError("stepping 'compiled' needs numba and MuJoCo's shared library (use 'rollout')")
         self._stepping = value
+
+    @property
+    def compiled_truth(self) -> bool:
+        """The environment's step and truth run as two compiled calls (:meth:`step_action`,
+        :meth:`observe_and_truth`): the cup's scene with ``stepping="compiled"``."""
+        return self._truth_kernels and self._stepping == "compiled"
 
     def _steps_in_one_call(self) -> bool:
         effector = self.effector
-        return self._stepping == "rollout" and not effector.setpoint_hooks and effector.records_seal
+        rollout = self._stepping == "rollout" or (self._stepping == "compiled" and self.rig)  # the rig: no kernels
+        return rollout and not effector.setpoint_hooks and effector.records_seal
+
+    def _steps_compiled(self) -> bool:
+        return self._stepping == "compiled" and not self.effector.setpoint_hooks and not self.rig
+
+    def _bind_compiled(self) -> None:
+        """What the kernels (:mod:`~suction_gym.sim.kernels`) read, bound once, and the kernels compiled (or loaded)."""
+        self._truth_kernels = kernels.AVAILABLE and self.effector.name == "suction_cup" and not self.rig
+        if not kernels.AVAILABLE:
+            return
+        m, d, ids = self.model, self.data, self.ids
+        self._model_address = kernels.struct_address(m)
+        self._data_address = kernels.struct_address(d)
+        self._move_segments = kernels.period_segments(self._motion_chunks, self.frame_skip, self.check_every)
+        self._seal_arguments = self.effector.seal_signals()
+        if not self._truth_kernels:
+            return
+        w = np.asarray(self.world_from_task)
+        if not np.array_equal(np.abs(w) @ np.ones(3), np.ones(3)) or not np.isin(w, (-1.0, 0.0, 1.0)).all():
+            raise ValueError("the compiled step needs world_from_task to be a signed permutation (a turn by k pi / 2)")
+        self._world_from_task_c = np.ascontiguousarray(w)
+        seal, eq_active, contact, world_z, A, A_weight, b = self._seal_arguments
+        self._step_arguments = (self._world_from_task_c, self._model_address, self._data_address, self._mocap_pos,
+                                self._mocap_quat, self._chunk_fractions, self._move_segments, seal, eq_active, contact,
+                                world_z, A, A_weight, b)
+        ft, mount_z, weight_z, com_z, self._sensor_bias, self._sensor_std = self.sensor.signals(d, ids)
+        self._sensor_values = np.concatenate([[weight_z, com_z], self._sensor_bias, self._sensor_std])
+        adr = ids.effector_qpos + 3
+        self._truth_arguments = (
+            self._world_from_task_c, self._frame_quat_inverse, self._mocap_pos, self._mocap_quat, ft, mount_z,
+            self._sensor_values, self._block_xpos, d.xmat[ids.block_body].reshape(3, 3),
+            np.ascontiguousarray(self._edge_object), contact, world_z, -self.config.cup.lip_mass * self.config.gravity,
+            seal, eq_active, A, b, d.qpos[adr:adr + 3])
+        self._truth = np.zeros(kernels.TRUTH_SIZE)
+        self._scratch_obs, self._no_noise = np.zeros(15), np.zeros(6)
+        self._warm_up()
+
+    def _warm_up(self) -> None:
+        """Call each kernel once on inputs that change nothing: compiled (or loaded from numba's cache) now, not in
+        an episode's first step; the contact arrays in both layouts MuJoCo's views take (contiguous up to one)."""
+        assert kernels.step_action(np.full(6, np.nan), self.task.action_scale, *self._step_arguments) == -1
+        kernels.step_period(self._model_address, self._data_address, self._mocap_pos, self._mocap_quat,
+                            np.zeros(3), self._x_axis, 0.0, self._chunk_fractions, np.zeros((0, 3), dtype=np.int64),
+                            *self._seal_arguments)
+        layouts = [(np.zeros((0, 2), np.int32), np.zeros((0, 3)), np.zeros(0, np.int32)),
+                   (np.zeros((2, 4), np.int32)[:, :2], np.zeros((2, 6))[:, :3], np.full(4, -1, np.int32)[::2])]
+        for geom, position, address in layouts:
+            kernels.observe_and_truth(self._scratch_obs, self._truth, self._no_noise, 0.0, 0.0, 0.0,
+                                      *self._truth_arguments, geom, position, address, np.zeros(1), -1, -1)
+
+    def step_action(self, action: Array, scale: Array) -> bool:
+        """The environment's step (:attr:`compiled_truth`): the wrist by the clipped, scaled task twist ``action``.
+
+        One compiled call (:func:`~suction_gym.sim.kernels.step_action`): bitwise
+        ``move_wrist(world_from_task @ twist[:3], world_from_task @ twist[3:])`` with
+        ``twist = clip(action, -1, 1) * scale``. False, with nothing moved, when ``action`` is not finite.
+        """
+        status = kernels.step_action(action, scale, *self._step_arguments)
+        if status == 1:
+            self.effector.seal_broke = True
+        return status >= 0
+
+    def observe_and_truth(self, obs: Array, rng: np.random.Generator | None, reference: float,
+                          phase: float) -> Array:
+        """The observation into ``obs`` (15) and the step's truth, in one compiled call (:attr:`compiled_truth`).
+
+        ``obs`` as the environment's ``_get_obs`` builds it (F/T noise drawn from ``rng``;
+        None: no draw, no noise). Returns a view, overwritten by the next call,
+        ``kernels.TRUTH_SIZE`` values: tilt, off-axis angle, contact wrench (6), seal margin,
+        cup bend, edge normal forces (2), edge points (2 x 3), edge lift, sealed (1 or 0) --
+        the values of :meth:`tilt`, :meth:`contact_wrench`, :meth:`seal_margin`,
+        :meth:`cup_bend`, :meth:`edge_normal_forces`, :meth:`edge_points_world`,
+        :meth:`edge_lift` and :meth:`sealed`: bitwise, except the bend (a few ULPs,
+        :mod:`~suction_gym.sim.kernels`).
+        """
+        d, ids = self.data, self.ids
+        noise = self._no_noise if rng is None else rng.normal(0.0, 1.0, 6)
+        contacts = d.contact
+        kernels.observe_and_truth(obs, self._truth, noise, reference, phase, self.perturbation.table_z_offset,
+                                  *self._truth_arguments, contacts.geom, contacts.pos, contacts.efc_address,
+                                  d.efc_force, ids.block_geom, ids.table_geom)
+        return self._truth
+
+    def _step_compiled(self, delta_position: Array, axis: Array, angle: float, segments: NDArray[np.int64]) -> None:
+        if kernels.step_period(self._model_address, self._data_address, self._mocap_pos, self._mocap_quat,
+                               delta_position, axis, angle, self._chunk_fractions, segments, *self._seal_arguments):
+            self.effector.seal_broke = True
 
     def _run_checks(self, n_steps: int, done: int) -> list[int]:
         """The step counts (from the period's start) after which :meth:`run` checks the seal."""
@@ -231,6 +333,9 @@ class Scene:
             if spec.sensor is not None:
                 spec.sensor(self.sensor, value)
         self.perturbation = perturbation
+        if self._truth_kernels:  # the episode's bias and noise std, as the kernel reads them
+            self._sensor_values[2:8] = self._sensor_bias
+            self._sensor_values[8:14] = self._sensor_std
         # masses changed: refresh the derived constants (the effector restores what it must keep)
         mujoco.mj_setConst(self.model, self.data)
         self.effector.after_set_const()
@@ -408,6 +513,10 @@ class Scene:
         """
         if n_steps <= 0:
             return
+        if self._steps_compiled():
+            segments = kernels.period_segments([], n_steps, self.check_every, done, hold_only=True)
+            self._step_compiled(self._x_axis, self._x_axis, 0.0, segments)
+            return
         if self._steps_in_one_call():
             m, d = self.model, self.data
             mujoco.mj_getState(m, d, self._restart, self._restart_spec)
@@ -442,11 +551,14 @@ class Scene:
         for the cup and cheap enough that the environment adds little over raw physics.
         The whole period is one MuJoCo call unless :attr:`stepping` says otherwise.
         """
+        angle = math.sqrt(float(delta_rotvec @ delta_rotvec))
+        axis = delta_rotvec / angle if angle > 0 else self._x_axis
+        if self._steps_compiled():
+            self._step_compiled(delta_position, axis, angle, self._move_segments)
+            return
         mocap_pos, mocap_quat = self._mocap_pos, self._mocap_quat
         start_quat = mocap_quat.copy()
         positions = mocap_pos + self._chunk_fractions[:, None] * delta_position
-        angle = math.sqrt(float(delta_rotvec @ delta_rotvec))
-        axis = delta_rotvec / angle if angle > 0 else self._x_axis
         if not self._steps_in_one_call():
             self._move_wrist_chunked(positions, axis, angle, start_quat)
             return
@@ -525,14 +637,12 @@ class Scene:
 
     def edge_points_world(self) -> Array:
         """The pivot edge's two ends in the world (2 x 3), m."""
-        d, body = self.data, self.ids.block_body
-        world_from_block = d.xmat[body].reshape(3, 3)
-        return d.xpos[body] + self._edge_object @ world_from_block.T
+        return self._block_xpos + self._edge_object @ self._block_from_world  # views of mjData bound once
 
     def edge_slip(self, edge: list[list[float]]) -> float:
         """Largest horizontal travel of an edge end since :meth:`mark_edge_start`, m."""
-        start = self.edge_start
-        return max(math.hypot(edge[k][0] - start[k][0], edge[k][1] - start[k][1]) for k in (0, 1))
+        (a, b), (a0, b0) = edge, self.edge_start
+        return max(math.hypot(a[0] - a0[0], a[1] - a0[1]), math.hypot(b[0] - b0[0], b[1] - b0[1]))
 
     def edge_lift(self, edge: list[list[float]]) -> float:
         """Height of the lower edge end above the true table, m."""

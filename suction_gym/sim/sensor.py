@@ -40,15 +40,15 @@ class ForceTorqueSensor:
         self._bias = self._default_bias.copy()
 
     def set_bias(self, offset: tuple[float, ...]) -> None:
-        """Add the episode's bias ``offset`` (N, N m) to the preset's (``ft_bias``)."""
-        self._bias = self._default_bias + np.asarray(offset)
+        """Add the episode's bias ``offset`` (N, N m) to the preset's (``ft_bias``); written in place."""
+        self._bias[:] = self._default_bias + np.asarray(offset)
 
     def set_noise_std(self, std: tuple[float, ...] | None) -> None:
         """The episode's noise std (force N, torque N m); None keeps the preset's (``ft_noise_std``)."""
         if std is None:
-            self._std = self._default_std.copy()
+            self._std[:] = self._default_std
         else:
-            self._std = np.repeat(np.asarray(std, dtype=np.float64), 3)
+            self._std[:] = np.repeat(np.asarray(std, dtype=np.float64), 3)
 
     @property
     def noise_std(self) -> NDArray[np.float64]:
@@ -71,6 +71,17 @@ class ForceTorqueSensor:
         compensated[3] += z * wy
         compensated[4] -= z * wx
         return compensated
+
+    def signals(self, data: mujoco.MjData, ids: SceneIds) -> tuple[NDArray[np.float64], NDArray[np.float64], float,
+                                                                   float, NDArray[np.float64], NDArray[np.float64]]:
+        """What a compiled reading reads (:func:`~suction_gym.sim.kernels.wrist_and_reading`), views bound once.
+
+        ``(the sensor's sensordata, the mount's world z row in its axes, weight along z, N, the
+        centre of mass's z, m, bias, noise std)``; bias and std are updated in place by the setters.
+        """
+        adr = ids.ft_sensor_adr
+        return (data.sensordata[adr:adr + 6], data.xmat[ids.mount_body, 6:9], self._weight_z, self._com_z,
+                self._bias, self._std)
 
     def mean_reading(self, wrench: NDArray[np.float64], n_samples: int, rng: np.random.Generator
                      ) -> NDArray[np.float64]:
