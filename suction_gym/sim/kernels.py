@@ -148,6 +148,36 @@ def step_action(action: np.ndarray, scale: np.ndarray, world_from_task: np.ndarr
 
 
 @njit(cache=True)
+def approach(model: int, data: int, mocap_pos: np.ndarray, step: float, limit: float, preload: float, tare_z: float,
+             ft: np.ndarray, mount_z: np.ndarray, weight_z: float, lip_xpos: np.ndarray, pad_xpos: np.ndarray,
+             pad_xmat: np.ndarray, seal: int, eq_active: np.ndarray, contact: np.ndarray, world_z: np.ndarray,
+             A: np.ndarray, A_weight: np.ndarray, b: np.ndarray) -> tuple[bool, float, bool]:  # pragma: no cover
+    """The start's approach for the cup, as ``Scene.approach``'s loop: (preload reached, push N, seal broke).
+
+    Every physics step: the wrist ``step`` m down, ``mj_step``, the vacuum seals once the lip
+    reaches the pad's top (``contact_gap() <= 0``), the seal check, the tared push ``tare_z -
+    Fz``; stops at ``preload`` or past ``limit`` m of travel (not reached).
+    """
+    travel, push = 0.0, 0.0
+    broke = False
+    normal = pad_xmat.reshape(3, 3)[:, 2]
+    while True:
+        mocap_pos[2] -= step
+        travel += step
+        _mj_step(model, data)
+        if not eq_active[seal] and np.dot(lip_xpos - pad_xpos, normal) <= 0.0:
+            eq_active[seal] = 1
+        if eq_active[seal] and _seal_exceeded(A, A_weight, b, contact, world_z):
+            eq_active[seal] = 0
+            broke = True
+        push = tare_z - (-ft[2] - mount_z[2] * weight_z)
+        if push >= preload:
+            return True, push, broke
+        if travel > limit:
+            return False, push, broke
+
+
+@njit(cache=True)
 def observe_and_truth(obs: np.ndarray, truth: np.ndarray, noise: np.ndarray, reference: float, phase: float,
                       table_height: float, world_from_task: np.ndarray, frame_quat_inverse: np.ndarray,
                       mocap_pos: np.ndarray, mocap_quat: np.ndarray, ft: np.ndarray, mount_z: np.ndarray,

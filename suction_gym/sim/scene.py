@@ -204,6 +204,8 @@ class Scene:
             self._sensor_values, self._block_xpos, d.xmat[ids.block_body].reshape(3, 3),
             np.ascontiguousarray(self._edge_object), contact, world_z, -self.config.cup.lip_mass * self.config.gravity,
             seal, eq_active, A, b, d.qpos[adr:adr + 3])
+        self._approach_arguments = (ft, mount_z, weight_z, d.xpos[ids.effector_body], d.xpos[ids.pad_body],
+                                    d.xmat[ids.pad_body], seal, eq_active, contact, world_z, A, A_weight, b)
         self._truth = np.zeros(kernels.TRUTH_SIZE)
         self._scratch_obs, self._no_noise = np.zeros(15), np.zeros(6)
         self._warm_up()
@@ -220,6 +222,14 @@ class Scene:
         for geom, position, address in layouts:
             kernels.observe_and_truth(self._scratch_obs, self._truth, self._no_noise, 0.0, 0.0, 0.0,
                                       *self._truth_arguments, geom, position, address, np.zeros(1), -1, -1)
+        scratch, ids = mujoco.MjData(self.model), self.ids  # the approach steps: on a throw-away copy of the data
+        seal, adr = self._approach_arguments[6], ids.contact_sensor_adr
+        kernels.approach(kernels.struct_address(self.model), kernels.struct_address(scratch),
+                         scratch.mocap_pos[ids.wrist_mocap], 0.0, -1.0, math.inf, 0.0,
+                         scratch.sensordata[ids.ft_sensor_adr:ids.ft_sensor_adr + 6], scratch.xmat[ids.mount_body, 6:9],
+                         0.0, scratch.xpos[ids.effector_body], scratch.xpos[ids.pad_body], scratch.xmat[ids.pad_body],
+                         seal, scratch.eq_active, scratch.sensordata[adr:adr + 6], scratch.xmat[ids.effector_body, 6:9],
+                         *self._approach_arguments[10:])
 
     def step_action(self, action: Array, scale: Array) -> bool:
         """The environment's step (:attr:`compiled_truth`): the wrist by the clipped, scaled task twist ``action``.
@@ -461,8 +471,23 @@ class Scene:
         tare = self.ft_wrench()
         self.free_space_wrench = tare.copy()  # what the sensor reads (before bias and noise) where it is tared
         step = start.approach_speed * self.model.opt.timestep
-        effector, model = self.effector, self.model
+        effector = self.effector
         limit = 0.0005 + start.max_travel
+        if self.compiled_truth:  # the same loop, compiled (kernels.approach)
+            reached, push, broke = kernels.approach(self._model_address, self._data_address, mocap_pos, step, limit,
+                                                    float(start.preload), float(tare[2]), *self._approach_arguments)
+            if broke:
+                effector.seal_broke = True
+        else:
+            reached, push = self._approach_steps(float(tare[2]), step, limit, start.preload)
+        if reached:
+            return push
+        raise RuntimeError(f"start: the {effector.name} did not read the {start.preload} N preload within "
+                           f"{1e3 * start.max_travel:.1f} mm past the surface (push {push:.2f} N)")
+
+    def _approach_steps(self, tare_z: float, step: float, limit: float, preload: float) -> tuple[bool, float]:
+        """The approach's physics steps in Python: (preload reached, push N)."""
+        effector, model, d, mocap_pos = self.effector, self.model, self.data, self._mocap_pos
         travel, push = 0.0, 0.0
         while True:
             mocap_pos[2] -= step
@@ -470,14 +495,11 @@ class Scene:
             mujoco.mj_step(model, d)
             effector.on_approach()
             effector.check_seal()
-            push = float(tare[2] - self.ft_wrench()[2])  # pushing reads Fz < 0 in the tool frame
-            if push >= start.preload:
-                return push
+            push = float(tare_z - self.ft_wrench()[2])  # pushing reads Fz < 0 in the tool frame
+            if push >= preload:
+                return True, push
             if travel > limit:
-                raise RuntimeError(
-                    f"start: the {effector.name} did not read the {start.preload} N preload within "
-                    f"{1e3 * start.max_travel:.1f} mm past the surface (push {push:.2f} N)"
-                )
+                return False, push
 
     def contact_gap(self) -> float:
         """Distance from the effector's contact point to the seal surface (the pad's top), along its normal, m."""
