@@ -177,25 +177,54 @@ def approach(model: int, data: int, mocap_pos: np.ndarray, step: float, limit: f
             return False, push, broke
 
 
+#: the layout of ``observe_and_truth``'s ``constants`` (:func:`truth_constants`) and ``indices``
+_W, _Q, _E, _LIP, SENSOR, _A = 0, 9, 13, 19, 20, 34
+MOCAP, FT_ADR, MOUNT, BLOCK, CONTACT_ADR, EFFECTOR, HINGE_ADR, SEAL, BLOCK_GEOM, TABLE_GEOM = range(10)
+
+
+def truth_constants(world_from_task: np.ndarray, frame_quat_inverse: np.ndarray, edge_object: np.ndarray,
+                    lip_weight: float, sensor: np.ndarray, A: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``observe_and_truth``'s constants in one array (``sensor``: weight along z, com z, bias (6), noise std (6))."""
+    return np.concatenate([np.ravel(world_from_task), frame_quat_inverse, np.ravel(edge_object), [lip_weight],
+                           sensor, np.ravel(A), b])
+
+
 @njit(cache=True)
 def observe_and_truth(obs: np.ndarray, truth: np.ndarray, noise: np.ndarray, reference: float, phase: float,
-                      table_height: float, world_from_task: np.ndarray, frame_quat_inverse: np.ndarray,
-                      mocap_pos: np.ndarray, mocap_quat: np.ndarray, ft: np.ndarray, mount_z: np.ndarray,
-                      sensor: np.ndarray, block_xpos: np.ndarray, block_xmat: np.ndarray, edge_object: np.ndarray,
-                      contact: np.ndarray, world_z: np.ndarray, lip_weight: float, seal: int, eq_active: np.ndarray,
-                      A: np.ndarray, b: np.ndarray, hinges: np.ndarray, geom: np.ndarray, position: np.ndarray,
-                      efc_address: np.ndarray, efc_force: np.ndarray, block_geom: int,
-                      table_geom: int) -> None:  # pragma: no cover - compiled
+                      table_height: float, constants: np.ndarray, indices: np.ndarray, xpos: np.ndarray,
+                      xmat: np.ndarray, sensordata: np.ndarray, qpos: np.ndarray, mocap_pos: np.ndarray,
+                      mocap_quat: np.ndarray, eq_active: np.ndarray, geom: np.ndarray, position: np.ndarray,
+                      efc_address: np.ndarray, efc_force: np.ndarray) -> None:  # pragma: no cover - compiled
     """The observation (15) and the step's truth (``TRUTH_SIZE``) from the data, the cup's scene.
 
     ``obs``: the wrist's task-frame position and orientation (tool-down hemisphere), one F/T
-    reading (``noise``: its standard normal draws; ``sensor``: weight along z, the centre of
-    mass's z, bias (6), noise std (6)), ``reference`` and ``phase``: as ``Scene.wrist_pose_task``
-    and ``ForceTorqueSensor.read``. ``truth``: ``[tilt, off-axis angle, contact wrench (6), seal
-    margin, cup bend, edge normal forces (2), edge points (2 x 3), edge lift, sealed (1 or 0)]``, as
-    ``Scene.tilt``, ``edge_points_world``, ``edge_lift``, the cup's ``contact_wrench``,
-    ``seal_margin`` and ``bend`` and ``Scene.edge_normal_forces``.
+    reading (``noise``: its standard normal draws), ``reference`` and ``phase``: as
+    ``Scene.wrist_pose_task`` and ``ForceTorqueSensor.read``. ``truth``: ``[tilt, off-axis
+    angle, contact wrench (6), seal margin, cup bend, edge normal forces (2), edge points
+    (2 x 3), edge lift, sealed (1 or 0)]``, as ``Scene.tilt``, ``edge_points_world``,
+    ``edge_lift``, the cup's ``contact_wrench``, ``seal_margin`` and ``bend`` and
+    ``Scene.edge_normal_forces``. ``constants`` from :func:`truth_constants`; ``indices``
+    name the bodies, sensor addresses, the seal and the geoms (``MOCAP`` ... ``TABLE_GEOM``);
+    the rest are the data's arrays and its contacts' fields.
     """
+    n_rows = (constants.shape[0] - _A) // 7
+    world_from_task = constants[_W:_W + 9].reshape(3, 3)
+    frame_quat_inverse = constants[_Q:_Q + 4]
+    edge_object = constants[_E:_E + 6].reshape(2, 3)
+    lip_weight = constants[_LIP]
+    sensor = constants[SENSOR:SENSOR + 14]
+    A = constants[_A:_A + 6 * n_rows].reshape(n_rows, 6)
+    b = constants[_A + 6 * n_rows:]
+    mocap = indices[MOCAP]
+    mocap_pos, mocap_quat = mocap_pos[mocap], mocap_quat[mocap]
+    ft = sensordata[indices[FT_ADR]:indices[FT_ADR] + 6]
+    mount_z = xmat[indices[MOUNT], 6:9]
+    block_xpos = xpos[indices[BLOCK]]
+    block_xmat = xmat[indices[BLOCK]].reshape(3, 3)
+    contact = sensordata[indices[CONTACT_ADR]:indices[CONTACT_ADR] + 6]
+    world_z = xmat[indices[EFFECTOR], 6:9]
+    hinges = qpos[indices[HINGE_ADR]:indices[HINGE_ADR] + 3]
+    seal, block_geom, table_geom = indices[SEAL], indices[BLOCK_GEOM], indices[TABLE_GEOM]
     # the wrist in the task frame
     obs[0:3] = np.dot(world_from_task.T, mocap_pos)
     quat = obs[3:7]

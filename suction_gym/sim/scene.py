@@ -197,13 +197,18 @@ class Scene:
                                 self._mocap_quat, self._chunk_fractions, self._move_segments, seal, eq_active, contact,
                                 world_z, A, A_weight, b)
         ft, mount_z, weight_z, com_z, self._sensor_bias, self._sensor_std = self.sensor.signals(d, ids)
-        self._sensor_values = np.concatenate([[weight_z, com_z], self._sensor_bias, self._sensor_std])
-        adr = ids.effector_qpos + 3
-        self._truth_arguments = (
-            self._world_from_task_c, self._frame_quat_inverse, self._mocap_pos, self._mocap_quat, ft, mount_z,
-            self._sensor_values, self._block_xpos, d.xmat[ids.block_body].reshape(3, 3),
-            np.ascontiguousarray(self._edge_object), contact, world_z, -self.config.cup.lip_mass * self.config.gravity,
-            seal, eq_active, A, b, d.qpos[adr:adr + 3])
+        sensor = np.concatenate([[weight_z, com_z], self._sensor_bias, self._sensor_std])
+        self._truth_constants = kernels.truth_constants(
+            self._world_from_task_c, self._frame_quat_inverse, self._edge_object,
+            -self.config.cup.lip_mass * self.config.gravity, sensor, A, b)
+        self._sensor_values = self._truth_constants[kernels.SENSOR:kernels.SENSOR + 14]
+        indices = np.zeros(10, dtype=np.int64)
+        indices[[kernels.MOCAP, kernels.FT_ADR, kernels.MOUNT, kernels.BLOCK, kernels.CONTACT_ADR, kernels.EFFECTOR,
+                 kernels.HINGE_ADR, kernels.SEAL, kernels.BLOCK_GEOM, kernels.TABLE_GEOM]] = [
+            ids.wrist_mocap, ids.ft_sensor_adr, ids.mount_body, ids.block_body, ids.contact_sensor_adr,
+            ids.effector_body, ids.effector_qpos + 3, seal, ids.block_geom, ids.table_geom]
+        self._truth_arguments = (self._truth_constants, indices, d.xpos, d.xmat, d.sensordata, d.qpos, d.mocap_pos,
+                                 d.mocap_quat, eq_active)
         self._approach_arguments = (ft, mount_z, weight_z, d.xpos[ids.effector_body], d.xpos[ids.pad_body],
                                     d.xmat[ids.pad_body], seal, eq_active, contact, world_z, A, A_weight, b)
         self._truth = np.zeros(kernels.TRUTH_SIZE)
@@ -221,7 +226,7 @@ class Scene:
                    (np.zeros((2, 4), np.int32)[:, :2], np.zeros((2, 6))[:, :3], np.full(4, -1, np.int32)[::2])]
         for geom, position, address in layouts:
             kernels.observe_and_truth(self._scratch_obs, self._truth, self._no_noise, 0.0, 0.0, 0.0,
-                                      *self._truth_arguments, geom, position, address, np.zeros(1), -1, -1)
+                                      *self._truth_arguments, geom, position, address, np.zeros(1))
         scratch, ids = mujoco.MjData(self.model), self.ids  # the approach steps: on a throw-away copy of the data
         seal, adr = self._approach_arguments[6], ids.contact_sensor_adr
         kernels.approach(kernels.struct_address(self.model), kernels.struct_address(scratch),
@@ -256,12 +261,12 @@ class Scene:
         :meth:`edge_lift` and :meth:`sealed`: bitwise, except the bend (a few ULPs,
         :mod:`~suction_gym.sim.kernels`).
         """
-        d, ids = self.data, self.ids
+        d = self.data
         noise = self._no_noise if rng is None else rng.normal(0.0, 1.0, 6)
         contacts = d.contact
         kernels.observe_and_truth(obs, self._truth, noise, reference, phase, self.perturbation.table_z_offset,
                                   *self._truth_arguments, contacts.geom, contacts.pos, contacts.efc_address,
-                                  d.efc_force, ids.block_geom, ids.table_geom)
+                                  d.efc_force)
         return self._truth
 
     def _step_compiled(self, delta_position: Array, axis: Array, angle: float, segments: NDArray[np.int64]) -> None:
