@@ -137,7 +137,9 @@ def _overhead(args: argparse.Namespace, actions: np.ndarray, timestep: float | N
         if done:
             for env in envs.values():
                 env.reset(seed=0)
-    return {key: value / times["raw"] for key, value in times.items() if key != "raw"}
+    ratios = {key: value / times["raw"] for key, value in times.items() if key != "raw"}
+    ratios["raw_us"] = times["raw"] / len(actions) * 1e6  # raw mj_step x frame_skip, wrist still, us per env step
+    return ratios
 
 
 def _throughput(env: gym.Env, actions: np.ndarray) -> float:
@@ -199,8 +201,8 @@ def main() -> None:
         line = []
         for dt in timesteps:
             ratios[dt].append(_overhead(args, actions, dt))
-            line.append(f"{label[dt]}: env/raw still " + ", ".join(f"{key} {value:.3f}"
-                                                                   for key, value in ratios[dt][-1].items()))
+            line.append(f"{label[dt]}: env/raw still " + ", ".join(f"{key} {value:.3f}" for key, value
+                                                                   in ratios[dt][-1].items() if key != "raw_us"))
         for name, env in envs.items():
             rates[name].append(_throughput(env, pusher_actions if name.startswith("Pusher") else actions))
         print(f"repeat {repeat}: " + "; ".join(line) + "; " + ", ".join(f"{name} {rates[name][-1]:.0f}/s"
@@ -221,6 +223,9 @@ def main() -> None:
             print(f"  stepping={stepping!r:10s} ({described[stepping]:30s})  {summary(list(column[stepping]), '.3f')}"
                   f"  {summary(list(column[stepping] / moving), '.3f')}{goal}")
         print(f"  raw, wrist moving through the set-points                {summary(list(moving), '.3f')}")
+        if dt is not None:  # the physics alone bounds the throughput ratio: raw per env step at dt over the preset's
+            raw = column["raw_us"] / np.array([r["raw_us"] for r in ratios[None]])
+            print(f"  raw mj_step per env step, over the preset's timestep's  {summary(list(raw), '.3f')}")
         for stepping in STEPPINGS[1:]:
             relative = summary(list(column[stepping] / column["compiled"]), ".3f")
             print(f"  env.step {stepping} / compiled {'':30s}{relative}")
