@@ -35,6 +35,7 @@ import numpy as np
 try:
     import llvmlite.binding as llvm
     from numba import njit, types
+    from numba.core.errors import NumbaPerformanceWarning as PERFORMANCE_WARNING
 
     def _library_path() -> str:
         folder = Path(mujoco.__file__).parent
@@ -52,6 +53,7 @@ try:
     AVAILABLE = True
 except (ImportError, OSError, RuntimeError):  # pragma: no cover - no numba, or a MuJoCo build without its library
     AVAILABLE = False
+    PERFORMANCE_WARNING = Warning
 
     def njit(*args, **kwargs):  # type: ignore[no-redef]
         """Stand-in for ``numba.njit``: the kernels stay plain Python, unused (the scene steps otherwise)."""

@@ -15,6 +15,7 @@ hardware twin all step and read the scene through these methods.
 from __future__ import annotations
 
 import math
+import warnings
 
 import mujoco
 import numpy as np
@@ -218,6 +219,11 @@ class Scene:
     def _warm_up(self) -> None:
         """Call each kernel once on inputs that change nothing: compiled (or loaded from numba's cache) now, not in
         an episode's first step; the contact arrays in both layouts MuJoCo's views take (contiguous up to one)."""
+        with warnings.catch_warnings():  # numba's advice on np.dot of a strided column: that is the product we want
+            warnings.simplefilter("ignore", kernels.PERFORMANCE_WARNING)
+            self._warm_up_kernels()
+
+    def _warm_up_kernels(self) -> None:
         assert kernels.step_action(np.full(6, np.nan), self.task.action_scale, *self._step_arguments) == -1
         kernels.step_period(self._model_address, self._data_address, self._mocap_pos, self._mocap_quat,
                             np.zeros(3), self._x_axis, 0.0, self._chunk_fractions, np.zeros((0, 3), dtype=np.int64),
