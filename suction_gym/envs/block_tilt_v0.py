@@ -197,7 +197,9 @@ class BlockTiltEnv(MujocoEnv):
       (``failure_reasons`` and the episode's extremes added to ``info``). The cup stops where
       its bellows go solid (``CupConfig.solid_length``); the foam pad is a linear-elastic layer
       whose compliance follows its thickness (``PadConfig``), built into environments given a
-      ``pad_thickness`` at construction.
+      ``pad_thickness`` at construction. The step runs compiled (``Scene.stepping = "compiled"``,
+      the default where numba is installed): observations, rewards and flags bitwise as before;
+      ``info["cup_bend"]`` may differ in its last bit (``docs/simulation.md``, "Reading the truth").
     """
 
     metadata = {"render_modes": ["human", "rgb_array", "depth_array"], "render_fps": 20}
