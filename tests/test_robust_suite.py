@@ -9,10 +9,14 @@ import numpy as np
 import pytest
 
 from agents.experiments.robust import (
+    GRID_FRICTIONS,
+    GRID_OFFSETS,
     RIG_FORCE_BIAS,
     RIG_TORQUE_BIAS,
     ROBUST_DISTRIBUTION,
     failure_kind,
+    grid_cells,
+    grid_markdown,
     make_env,
     robust_suite,
     run_robust_suite,
@@ -65,3 +69,20 @@ def test_the_suite_runs_the_agents_side_by_side(tmp_path: Path) -> None:
     assert first == results["episodes"]["qp_robust: light"][0]["perturbation"], "the same draws for both agents"
     assert sum(results["totals"][1]["kinds"].values()) == 1
     assert "qp_robust" in report.table and (tmp_path / "results.md").read_text().startswith("# Suite robust")
+
+
+def test_the_grids_are_issue_12s_items_1_and_3() -> None:
+    """Item 1: true mu 0.4-1.0 x both blocks' finger offsets x both directions; item 3: targets and tables."""
+    cells = grid_cells()
+    item1 = [c for c in cells if c["item"] == 1]
+    assert GRID_FRICTIONS[0] == 0.4 and GRID_FRICTIONS[-1] == 1.0
+    assert len(GRID_OFFSETS["light"]) == 7 and 0.02304 in GRID_OFFSETS["light"] and -0.02304 in GRID_OFFSETS["light"]
+    keys = {(c["task"], c["finger_offset"], c["tilt_direction"], c["perturbation"]["friction"]) for c in item1}
+    assert len(keys) == len(item1) == 2 * 5 * (7 + 2)
+    item3 = [c for c in cells if c["item"] == 3]
+    assert {c["target_angle_deg"] for c in item3 if "target_angle_deg" in c} == {20.0, 45.0, 70.0, 80.0}
+    assert {c["perturbation"]["table_z_offset"] for c in item3 if "perturbation" in c} == {-0.003, 0.003}
+    # the page lists every item-1 row once and counts its successes
+    rows = [{**c, "kind": "success", "success": True, "final_angle_deg": 60.0, "max_edge_slip_mm": 0.0} for c in cells]
+    text = grid_markdown(rows, "qp_robust")
+    assert f"Item 1: {len(item1)} of {len(item1)} cells succeed." in text and text.count("| light, ") == 14
