@@ -1,20 +1,27 @@
-"""Time the QP agent's act(): the floor (its two QP solves), today's numpy path and the compiled step, side by side.
+"""Time the QP agent's act(): the floors (its two QP solves), the numpy path, today's and the new compiled step.
 
-In one process, on one task and agent preset:
+In one process, on one task and agent preset, three agents side by side:
 
-1. **live**: closed-loop episodes, alternating an agent on the numpy path (``kernels: numpy``,
-   the implementation before the compiled step, kept as the reference) and one on the
-   compiled step (``kernels: compiled``, :mod:`agents.qp.fused_step`); act() is timed inside
-   the rollout, between physics steps, as a rollout sees it;
-2. **replayed**: the first episode's observations replayed through both agents, interleaved
+* the **numpy path** (``kernels: numpy``, the implementation before the compiled step, kept as
+  the reference);
+* **today's compiled step** (``kernels: compiled``, :mod:`agents.qp.fused_step`, with DAQP on
+  cvxpy's full problems: ``FusedCupStep.condense(False)``);
+* the **new** compiled step: the same kernels, the two QPs condensed (:mod:`agents.qp.condensed`:
+  the estimation QP solved exactly, the control QP by DAQP on 7 or 9 variables).
+
+1. **live**: closed-loop episodes, alternating the agents; act() is timed inside the rollout,
+   between physics steps, as a rollout sees it;
+2. **replayed**: the first episode's observations replayed through the agents, interleaved
    (warm caches);
-3. the **floor**: the step's two DAQP solves alone (estimation + control, ``daqp.solve`` on
-   the data act() just solved), re-solved right after each act().
+3. the **floor**: today's two DAQP solves alone (estimation + control, ``daqp.solve`` on the
+   full problems with the parameters act() just used), re-solved right after each act(); and the
+   **new floor**: the condensed step's two solves alone, on the problems it just solved.
 
 Times are the calling thread's CPU time (``time.thread_time_ns``): the machine is shared, and
 ratios taken in the same run hold better than times. It prints the medians, their ratios
-(new / today, each / floor), the largest difference between the two paths' planned
-velocities, and the load average. Then, as before, the replay through every QP backend
+(new / today, each / floor), the largest difference between the paths' planned velocities,
+how many of the new step's replayed actions are today's bit for bit, and the load average.
+Then, as before, the replay through every QP backend
 (DAQP on the compiled problems, Clarabel and CVXOPT through ``prob.solve``; wall times of
 ``info``). Examples::
 
@@ -35,18 +42,21 @@ import gymnasium as gym
 import numpy as np
 
 import suction_gym  # noqa: F401  (registers the environments)
-from agents.qp import step_kernels
+from agents.qp import condensed, step_kernels
 from agents.qp.agent import QPAgent
 
 BACKENDS = ("daqp", "clarabel", "cvxopt")
-PATHS = ("numpy", "compiled")
+#: the numpy path (the reference), today's compiled step on the full QPs, the compiled step on the condensed QPs
+PATHS = ("numpy", "full", "condensed")
 QUIET = {"progress": False}
 
 
 def floor_ns(agent: QPAgent) -> int:
-    """CPU time of the step's two DAQP solves alone, on the data act() just solved."""
+    """CPU time of the step's two DAQP solves alone, on today's (full) problems with the parameters act() left."""
     total = 0
     for qp in (agent.estimator.qp, agent.controller.qp):
+        if qp.kernels:
+            qp.matrices()  # the condensed step does not build the full problem's data: build it, untimed
         problem = qp.daqp_problem()
         begin = time.thread_time_ns()
         daqp.solve(*problem)
@@ -54,21 +64,39 @@ def floor_ns(agent: QPAgent) -> int:
     return total
 
 
+def new_floor_ns(agent: QPAgent) -> int:
+    """CPU time of the condensed step's two solves alone (agents/qp/condensed.py), on the problems act() solved."""
+    fused = agent.effector_qp.fused
+    estimation, control = (None, None) if fused is None else fused.condensed_problems()
+    if estimation is None or control is None:
+        return -1
+    begin = time.thread_time_ns()
+    condensed.estimation_solve(*estimation)
+    daqp.solve(*control)
+    return time.thread_time_ns() - begin
+
+
 def timed_act(agent: QPAgent, obs: np.ndarray, out: dict[str, list]) -> np.ndarray:
     begin = time.thread_time_ns()
     action = agent.act(obs)
     out["act"].append(time.thread_time_ns() - begin)
     out["floor"].append(floor_ns(agent))
+    out["new_floor"].append(new_floor_ns(agent))
     v = agent.info["planned_velocity"]
     out["velocity"].append(np.full(12, np.nan) if v is None else v)
+    out["action"].append(action)
     return action
 
 
 def live_and_replayed(preset: str, task: str, seed: int, episodes: int, repeats: int) -> dict:
     """act() and floor CPU times (ns) per path, live and replayed; the episode's observations and outcome."""
     env = gym.make("suction_gym/BlockTilt-v0", task=task)
-    agents = {path: QPAgent(preset, calibration=QUIET, kernels=path) for path in PATHS}
-    live = {path: {"act": [], "floor": [], "velocity": []} for path in PATHS}
+    agents = {path: QPAgent(preset, calibration=QUIET, kernels="numpy" if path == "numpy" else "compiled")
+              for path in PATHS}
+    obs, _ = env.reset(seed=seed)
+    agents["full"].reset(env)
+    agents["full"].effector_qp.fused.condense(False)  # today's compiled step: DAQP on cvxpy's full problems
+    live = {path: {"act": [], "floor": [], "new_floor": [], "velocity": [], "action": []} for path in PATHS}
     observations: list[np.ndarray] = []
     final = float("nan")
     for episode in range(episodes):
@@ -82,7 +110,7 @@ def live_and_replayed(preset: str, task: str, seed: int, episodes: int, repeats:
                     observations.append(obs)
                 obs, _, terminated, truncated, info = env.step(timed_act(agent, obs, live[path]))
             final = float(np.rad2deg(info["object_angle"]))
-    replayed = {path: {"act": [], "floor": [], "velocity": []} for path in PATHS}
+    replayed = {path: {"act": [], "floor": [], "new_floor": [], "velocity": [], "action": []} for path in PATHS}
     for _ in range(repeats):
         for path, agent in agents.items():
             env.reset(seed=seed)
@@ -96,12 +124,20 @@ def live_and_replayed(preset: str, task: str, seed: int, episodes: int, repeats:
 def summary(runs: dict[str, dict[str, list]]) -> dict[str, float]:
     """Medians (µs) and ratios of one mode (live or replayed)."""
     us = {path: float(np.median(runs[path]["act"]) / 1e3) for path in PATHS}
-    floor = float(np.median(runs[PATHS[1]]["floor"] + runs[PATHS[0]]["floor"]) / 1e3)
-    gap = float(np.nanmax(np.abs(np.array(runs["compiled"]["velocity"]) - np.array(runs["numpy"]["velocity"]))))
-    return {"floor_us": floor, "numpy_us": us["numpy"], "compiled_us": us["compiled"],
-            "compiled_over_numpy": us["compiled"] / us["numpy"], "numpy_over_floor": us["numpy"] / floor,
-            "compiled_over_floor": us["compiled"] / floor, "steps": len(runs["numpy"]["act"]),
-            "largest_velocity_gap": gap}
+    floor = float(np.median(sum((runs[path]["floor"] for path in PATHS), [])) / 1e3)
+    new_floor = float(np.median(runs["condensed"]["new_floor"]) / 1e3)
+    gap = {path: float(np.nanmax(np.abs(np.array(runs[path]["velocity"]) - np.array(runs["numpy"]["velocity"]))))
+           for path in ("full", "condensed")}
+    full, new = np.array(runs["full"]["action"]), np.array(runs["condensed"]["action"])
+    same = int(np.sum(np.all(full == new, axis=1))) if full.shape == new.shape else -1
+    return {"floor_us": floor, "new_floor_us": new_floor, "numpy_us": us["numpy"], "full_us": us["full"],
+            "condensed_us": us["condensed"], "full_over_numpy": us["full"] / us["numpy"],
+            "condensed_over_numpy": us["condensed"] / us["numpy"], "condensed_over_full": us["condensed"] / us["full"],
+            "full_over_floor": us["full"] / floor, "condensed_over_floor": us["condensed"] / floor,
+            "condensed_over_new_floor": us["condensed"] / new_floor, "steps": len(runs["numpy"]["act"]),
+            "largest_velocity_gap_full": gap["full"], "largest_velocity_gap_condensed": gap["condensed"],
+            "actions_as_today": same, "largest_action_change": float(np.max(np.abs(full - new), initial=0.0))
+            if same >= 0 else float("nan")}
 
 
 def time_backend(env: gym.Env, observations: list[np.ndarray], preset: str, backend: str,
@@ -153,16 +189,25 @@ def main(argv: list[str] | None = None) -> int:
           f"{load_before[0]:.1f} before, {load_after[0]:.1f} after (2 cores)")
     results = {mode: summary(runs[mode]) for mode in ("live", "replayed")}
     print(f"{'':34s} {'live':>9s} {'replayed':>9s}")
-    rows = [("floor: the two DAQP solves", "floor_us", "{:7.0f}us"),
-            ("act(), numpy path (today's)", "numpy_us", "{:7.0f}us"),
-            ("act(), compiled step (new)", "compiled_us", "{:7.0f}us"),
-            ("new / today", "compiled_over_numpy", "{:8.2f}x"),
-            ("today / floor", "numpy_over_floor", "{:8.1f}x"),
-            ("new / floor", "compiled_over_floor", "{:8.1f}x")]
+    rows = [("floor: today's two DAQP solves", "floor_us", "{:7.0f}us"),
+            ("new floor: the condensed solves", "new_floor_us", "{:7.0f}us"),
+            ("act(), numpy path (reference)", "numpy_us", "{:7.0f}us"),
+            ("act(), compiled, full QPs (today)", "full_us", "{:7.0f}us"),
+            ("act(), compiled, condensed (new)", "condensed_us", "{:7.0f}us"),
+            ("new / today", "condensed_over_full", "{:8.2f}x"),
+            ("new / numpy path", "condensed_over_numpy", "{:8.2f}x"),
+            ("today / floor", "full_over_floor", "{:8.1f}x"),
+            ("new / today's floor", "condensed_over_floor", "{:8.1f}x"),
+            ("new / new floor", "condensed_over_new_floor", "{:8.1f}x")]
     for label, key, fmt in rows:
         print(f"{label:34s} {fmt.format(results['live'][key])} {fmt.format(results['replayed'][key])}")
-    gap = max(results["live"]["largest_velocity_gap"], results["replayed"]["largest_velocity_gap"])
-    print(f"largest difference between the two paths' planned velocities: {gap:.1e} (goal: act() <= 150 us live)")
+    gap = {path: max(results[mode][f"largest_velocity_gap_{path}"] for mode in ("live", "replayed"))
+           for path in ("full", "condensed")}
+    replay = results["replayed"]
+    print(f"largest difference from the numpy path's planned velocities: today {gap['full']:.1e}, new "
+          f"{gap['condensed']:.1e}; replayed, the new actions are today's bit for bit on {replay['actions_as_today']} "
+          f"of {replay['steps']} steps (largest change {replay['largest_action_change']:.1e}); "
+          "goal: act() <= 150 us live")
 
     backends = {}
     if args.backends:

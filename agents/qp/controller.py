@@ -107,6 +107,7 @@ class TiltController(ContactSchedule):
         seal = task.seal
         seal_A = np.asarray(seal.A, dtype=np.float64)
         seal_b = np.asarray(seal.b, dtype=np.float64) * (1.0 - config.seal_margin)
+        self.seal_rows = (seal_A, seal_b)  # eq. 8's rows, for the condensed solve (agents.qp.condensed)
         directions = octagon_directions()
         gravity = kinematics.gravity_wrench()
         w_edge, w_force, w_torque = config.force_change_weight

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
+from typing import Any
 
 import cvxpy as cp
 import daqp
@@ -158,6 +159,9 @@ class CompiledQP:
         self._q_head = self._q[:-1]
         #: ids of the Parameters given a value (the values themselves live in the parameter vector)
         self._assigned: set[int] = set()
+        #: a condensed solve of this problem (:class:`agents.qp.condensed.CondensedControl`) that
+        #: :meth:`solve_daqp` tries first on the compiled path; None: the full problem only
+        self.condensed: Any = None
 
     def use_kernels(self, on: bool = True) -> None:
         """Build the QP data with the compiled kernel (needs numba) or, ``on`` False, with scipy and numpy."""
@@ -249,8 +253,12 @@ class CompiledQP:
         return out
 
     # ------------------------------------------------------------------ solving
-    def solve_daqp(self, warm_start: bool = False) -> QPResult:
-        """Solve with DAQP on the compiled matrices (the fast path)."""
+    def solve_daqp(self, warm_start: bool = False, condensed: bool = True) -> QPResult:
+        """Solve with DAQP on the compiled matrices (the fast path), condensed first if :attr:`condensed` is set."""
+        if condensed and self.condensed is not None and self.kernels:
+            result = self.condensed.solve(self)
+            if result is not None:
+                return result
         start = time.perf_counter()
         upper, lower = self._upper, self._lower
         if self.kernels and len(self._assigned) == len(self._param_slices):

@@ -15,15 +15,19 @@ newton``) keep the numpy path: :func:`supports`.
 
 from __future__ import annotations
 
+import time
+import warnings
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
+from agents.qp import condensed
 from agents.qp import step_kernels as k
 from agents.qp.config import QPAgentConfig
 from agents.qp.controller import ControlPlan, TiltController
 from agents.qp.estimator import Estimate, TiltEstimator
+from agents.qp.fast_qp import QPResult
 from agents.qp.kinematics import BlockState
 from agents.qp.local_model import EIG_FLOOR, LENGTH, LocalCupModel
 from suction_gym.mechanics.rotations import matrix_to_rotvec
@@ -34,6 +38,23 @@ Array = NDArray[np.float64]
 def supports(config: QPAgentConfig) -> bool:
     """Whether :class:`FusedCupStep` covers this configuration (else the agent keeps the numpy path)."""
     return config.estimator.inverse == "model"
+
+
+def _control_condensable(controller: TiltController) -> bool:
+    """Whether the control problem is the one :mod:`agents.qp.condensed` is written for."""
+    variables, parameters = condensed.control_signature(controller.problem)
+    c = controller.config
+    optional = {"cone_slack_max": c.cone_slack_weight is not None, "J_X": c.displacement_step is not None,
+                "displacement_step": c.displacement_step is not None}
+    want = dict(condensed.CONTROL_PARAMETERS)
+    want.update({name: shape for name, shape in condensed.CONTROL_OPTIONAL.items() if optional[name]})
+    want_variables = {"v": (12,), "lambda": (12,)}
+    if c.cone_slack_weight is not None:
+        want_variables["cone_slack"] = (2,)
+    constraints = (11 + int(c.max_push_force is not None) + int(c.planar_wrist) + int(c.fixed_torsion)
+                   + 2 * int(c.cone_slack_weight is not None) + 2 * int(c.displacement_step is not None))
+    return (variables == want_variables and parameters == want and len(controller.problem.constraints) == constraints
+            and controller.seal_rows[0].shape[1] == 6)
 
 
 def _offsets(owner: Any, names: tuple[str, ...]) -> NDArray[np.int64]:
@@ -68,6 +89,15 @@ class FusedCupStep:
                             if getattr(controller, n, None) is not None]
         estimator.qp.use_kernels()
         controller.qp.use_kernels()
+        # the condensed QPs (agents.qp.condensed), where the problems are those it is written for
+        self._est_condensable = condensed.estimation_signature(estimator.problem) == condensed.ESTIMATION_STRUCTURE
+        #: None: the first condensed solve is still to be checked against the full problem; then whether it agreed
+        self._est_condensed: bool | None = None if self._est_condensable else False
+        self._est_q_v = np.concatenate([np.asarray(estimator.config.regularization, dtype=np.float64),
+                                        np.full(6, 1e-4)])
+        self._est_x = np.empty(14)
+        if controller.qp.condensed is None and _control_condensable(controller):
+            controller.qp.condensed = condensed.CondensedControl(controller, self._ctl_at)
         self._state = np.empty(k.STATE_SIZE)
         self._W = np.empty(6)
         self._v_r = np.empty(6)
@@ -78,6 +108,30 @@ class FusedCupStep:
         self._zeros3 = np.zeros(3)
         self._last: tuple[Estimate, Array, Array, Array] | None = None  # estimate, state, L, slope
         self._previous_wrist: tuple[Array, Array] | None = None
+
+    def condense(self, on: bool) -> None:
+        """Solve the two QPs condensed (:mod:`agents.qp.condensed`, the default where it applies) or, off, in full.
+
+        Off is today's compiled step before the condensing, which ``scripts/bench_agent.py`` times beside it.
+        """
+        if not on:
+            self._est_condensed = False
+            self.controller.qp.condensed = None
+        else:
+            self._est_condensed = None if self._est_condensable else False
+            if _control_condensable(self.controller):
+                self.controller.qp.condensed = condensed.CondensedControl(self.controller, self._ctl_at)
+
+    def condensed_problems(self) -> tuple[tuple[Any, ...] | None, tuple[Any, ...] | None]:
+        """The last step's condensed problems: :func:`agents.qp.condensed.estimation_solve`'s arguments and
+        ``daqp.solve``'s for the control QP (each None where that QP is solved in full)."""
+        est = self.estimator
+        estimation = None
+        if self._est_condensed:
+            estimation = (est.qp.parameter_vector, self._est_at, self._est_q_v, float(est.config.offset_regularization),
+                          np.empty(14))
+        solver = self.controller.qp.condensed
+        return estimation, (None if solver is None or not solver.checked else solver.daqp_problem())
 
     def reset(self) -> None:
         """New episode (after the estimator's reset): no previous wrist pose."""
@@ -126,11 +180,13 @@ class FusedCupStep:
             if self._est_params:  # written in place at every step from now on
                 qp.mark_assigned(self._est_params)
                 self._est_params = []
-            result = qp.solve(backend)
-            if not result.ok and fallback is not None and fallback != backend:
-                result = qp.solve(fallback)
-            if not result.ok:
-                break
+            result = self._solve_condensed() if backend == "daqp" and self._est_condensed is not False else None
+            if result is None:
+                result = qp.solve(backend)
+                if not result.ok and fallback is not None and fallback != backend:
+                    result = qp.solve(fallback)
+                if not result.ok:
+                    break
             rate = min(max(float(result.values["v"][4]), -est.max_rate), est.max_rate)
             est.angle = min(max(est.angle + rate, 0.0), est.max_angle)
             est.contact_offset = min(max(est.contact_offset + float(result.values["offset_rate"]), -limit), limit)
@@ -148,6 +204,33 @@ class FusedCupStep:
         estimate = Estimate(est.angle, s, final[k.STATE_SIZE:], X_m, local, result)
         self._last = (estimate, final, L, slope)
         return estimate
+
+    def _solve_condensed(self) -> QPResult | None:
+        """The estimation QP condensed and solved exactly (:func:`agents.qp.condensed.estimation_solve`), or None.
+
+        Its first solve is checked against DAQP on the full problem; a disagreement turns it off.
+        """
+        est = self.estimator
+        start = time.perf_counter()
+        x = self._est_x
+        if not condensed.estimation_solve(est.qp.parameter_vector, self._est_at, self._est_q_v,
+                                          float(est.config.offset_regularization), x):
+            return None
+        elapsed = time.perf_counter() - start
+        x = x.copy()
+        result = QPResult(values={"v": x[:12], "offset_rate": x[12:13].reshape(())}, status="optimal", ok=True,
+                          backend="condensed", solve_time=elapsed, solver_time=elapsed, objective=float(x[13]))
+        if self._est_condensed is None:
+            full = est.qp.solve_daqp()
+            scale = 1.0 if not full.ok else max(1.0, float(np.max(np.abs(full.values["v"]))))
+            self._est_condensed = full.ok and bool(
+                np.max(np.abs(full.values["v"] - x[:12])) <= 1e-7 * scale
+                and abs(float(full.values["offset_rate"]) - x[12]) <= 1e-7 * scale)
+            if not self._est_condensed:
+                warnings.warn("the condensed estimation QP disagrees with the full one on its first solve: the full "
+                              "problem is solved from now on", stacklevel=3)
+                return None
+        return result
 
     def plan(self, estimate: Estimate, reference: float) -> ControlPlan:
         """:meth:`TiltController.plan` on the kernels, for the estimate :meth:`estimate` returned last."""
