@@ -386,30 +386,30 @@ def _condense(vec: Array, at: IntArray, gravity: Array, directions: Array, seal_
     for k in range(ns):
         P[24 + k, 24 + k] = 2e-6
         q[24 + k] = slack_weight
-    # H = Z^T P Z, f = Z^T (P x0 + q)
-    PZ = np.zeros((nx, nz))
-    for i in range(nx):
+    # H = Z^T P Z, f = Z^T (P x0 + q), on the structure: Z's v rows are (0; I 0), P is diagonal past v's block
+    for i in range(6):
+        t = q[6 + i]
+        for k in range(6):
+            t += P[6 + i, k] * x0[k]  # x0's v_r is 0
+        f[i] = t
         for j in range(nz):
-            s = 0.0
-            for k in range(nx):
-                s += P[i, k] * Z[k, j]
-            PZ[i, j] = s
-    g = q.copy()
-    for i in range(nx):
-        s = 0.0
-        for k in range(nx):
-            s += P[i, k] * x0[k]
-        g[i] += s
+            H[i, j] = P[6 + i, 6 + j] if j < 6 else 0.0
+    for i in range(6, nz):
+        f[i] = 0.0
+        for j in range(nz):
+            H[i, j] = 0.0
+    for k in range(12, nx):
+        d = P[k, k]
+        g = d * x0[k] + q[k]
+        for i in range(nz):
+            zi = Z[k, i]
+            if zi != 0.0:
+                f[i] += zi * g
+                for j in range(i, nz):
+                    H[i, j] += zi * d * Z[k, j]
     for i in range(nz):
-        for j in range(nz):
-            s = 0.0
-            for k in range(nx):
-                s += Z[k, i] * PZ[k, j]
-            H[i, j] = s
-        s = 0.0
-        for k in range(nx):
-            s += Z[k, i] * g[k]
-        f[i] = s
+        for j in range(i):
+            H[i, j] = H[j, i]
     # simple bounds: eq. 12 on v_r, the slacks within [0, max]
     for j in range(6):
         upper[j] = bound[j]
@@ -494,14 +494,15 @@ def _condense(vec: Array, at: IntArray, gravity: Array, directions: Array, seal_
 def _put_row(row: Array, Z: Array, x0: Array, low: float, high: float, A: Array, upper: Array, lower: Array,
              ms: int, count: int) -> int:
     """The constraint ``low <= row . x <= high`` over z as A's row ``count``; returns the next row."""
-    s = 0.0
-    for k in range(row.size):
-        s += row[k] * x0[k]
     for j in range(Z.shape[1]):
-        u = 0.0
-        for k in range(row.size):
-            u += row[k] * Z[k, j]
-        A[count, j] = u
+        A[count, j] = 0.0
+    s = 0.0
+    for k in range(row.size):  # the rows are sparse: most of x's entries are 0 in them
+        r = row[k]
+        if r != 0.0:
+            s += r * x0[k]
+            for j in range(Z.shape[1]):
+                A[count, j] += r * Z[k, j]
     upper[ms + count] = high - s
     lower[ms + count] = low - s
     return count + 1
