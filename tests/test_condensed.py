@@ -58,6 +58,7 @@ def test_condensed_solves_are_the_full_problems_solutions(preset: str, task: str
             assert mine.objective == pytest.approx(full.objective, rel=1e-8, abs=1e-10)
         steps += 1
     assert steps >= 40 and ctl.qp.condensed.condensed_solves > steps
+    assert fused.one_call_steps >= steps - 1, "each step but the checked first one estimated in one kernel call"
 
 
 def test_an_infeasible_control_problem_is_infeasible_condensed_too() -> None:
@@ -107,6 +108,15 @@ def test_pure_python_bodies_give_the_compiled_answers() -> None:
     assert condensed.control_condense.py_func(ctl.qp.parameter_vector, solver.at, solver.const, solver.work,
                                               solver.rows)
     np.testing.assert_allclose(solver.work, compiled, rtol=1e-12, atol=1e-14)
+    buf, LG = fused._buf.copy(), np.random.default_rng(1).normal(size=(3, 6, 6))
+    pose = (agent.task.initial_wrist_position, np.eye(3), np.arange(6.0))
+    outs = []
+    for kernel in (condensed.estimation_step, condensed.estimation_step.py_func):
+        mine, vec, final = buf.copy(), est.qp.parameter_vector.copy(), np.empty(k.STATE_SIZE + 6)
+        assert kernel(fused.geometry, mine, buf[condensed.STEP_X:condensed.STEP_X + 6].copy(), LG, vec, fused._est_at,
+                      *pose, final)
+        outs.append(np.concatenate([mine, vec, final]))
+    np.testing.assert_allclose(outs[1], outs[0], rtol=1e-12, atol=1e-14)
     n = np.empty(6)
     E = np.random.default_rng(0).normal(size=(5, 6))
     assert condensed.edge_null_vector.py_func(E, n)

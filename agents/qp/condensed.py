@@ -42,6 +42,7 @@ from typing import Any
 import daqp
 import numpy as np
 
+from agents.qp import step_kernels as sk
 from agents.qp.fast_qp import _DAQP_OK, _INFINITY, QPResult
 from agents.qp.jit import Array, IntArray
 from agents.qp.jit import njit as _njit
@@ -203,6 +204,41 @@ def estimation_solve(vec: Array, at: IntArray, q_v: Array, offset_weight: float,
         x[6 + j] = v_r[j]
     x[12] = best_d
     x[13] = best + constant
+    return True
+
+
+#: The estimation step's buffer (:func:`estimation_step`): the predicted state (STATE_SIZE), its wrench (6), the
+#: wrist's twist (6), eq. 7's diagonal (12), angle, offset, the offset's limit, the largest angle, the offset's
+#: regularisation, then the solution (14, as :func:`estimation_solve` writes it).
+STEP_STATE, STEP_W, STEP_VR, STEP_QV, STEP_SCALARS, STEP_X = 0, sk.STATE_SIZE, sk.STATE_SIZE + 6, sk.STATE_SIZE + 12, \
+    sk.STATE_SIZE + 24, sk.STATE_SIZE + 29
+STEP_SIZE = STEP_X + 14
+
+
+@_njit(cache=True, nogil=True)
+def estimation_step(geometry: Array, buf: Array, X_m: Array, LG: Array, vec: Array, at: IntArray,
+                    wrist_position: Array, wrist_rotation: Array, reading: Array, final: Array) -> bool:
+    """One estimation step after the cup model's queries, in one call: the estimation QP's parameters
+    (:func:`agents.qp.step_kernels.estimator_parameters`), its exact solve (:func:`estimation_solve`), the new
+    angle and offset (clipped as :meth:`agents.qp.estimator.TiltEstimator.update` clips them, into the buffer's
+    scalars) and the state there (:func:`agents.qp.step_kernels.observe`, into ``final``: state, wrench).
+
+    ``buf``: see :data:`STEP_SIZE`; ``LG``: the linearisation's L and G (``LG[0]``, ``LG[1]``). False when the
+    condensed problem degenerates: the parameters are written, the angle and offset unchanged (solve in full).
+    """
+    state = buf[STEP_STATE:STEP_W]
+    scalars = buf[STEP_SCALARS:STEP_X]
+    angle, offset, limit = scalars[0], scalars[1], scalars[2]
+    sk.estimator_parameters(geometry, state, buf[STEP_W:STEP_VR], buf[STEP_VR:STEP_QV], X_m, LG[0], LG[1], angle,
+                           offset, limit, vec, at)
+    x = buf[STEP_X:STEP_SIZE]
+    if not estimation_solve(vec, at, buf[STEP_QV:STEP_SCALARS], scalars[4], x):
+        return False
+    angle = min(max(angle + x[4], 0.0), scalars[3])
+    offset = min(max(offset + x[12], -limit), limit)
+    scalars[0], scalars[1] = angle, offset
+    sk.observe(geometry, angle, offset, wrist_position, wrist_rotation, reading, final[:sk.STATE_SIZE],
+              final[sk.STATE_SIZE:])
     return True
 
 

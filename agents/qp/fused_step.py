@@ -96,11 +96,19 @@ class FusedCupStep:
         self._est_q_v = np.concatenate([np.asarray(estimator.config.regularization, dtype=np.float64),
                                         np.full(6, 1e-4)])
         self._est_x = np.empty(14)
+        self._offset_weight = float(estimator.config.offset_regularization)
         if controller.qp.condensed is None and _control_condensable(controller):
             controller.qp.condensed = condensed.CondensedControl(controller, self._ctl_at)
-        self._state = np.empty(k.STATE_SIZE)
-        self._W = np.empty(6)
-        self._v_r = np.empty(6)
+        # the predicted state, its wrench, the wrist's twist and the estimation step's scalars in one buffer
+        self._buf = np.zeros(condensed.STEP_SIZE)
+        self._state = self._buf[condensed.STEP_STATE:condensed.STEP_W]
+        self._W = self._buf[condensed.STEP_W:condensed.STEP_VR]
+        self._v_r = self._buf[condensed.STEP_VR:condensed.STEP_QV]
+        self._buf[condensed.STEP_QV:condensed.STEP_SCALARS] = self._est_q_v
+        self._scalars = self._buf[condensed.STEP_SCALARS:condensed.STEP_X]
+        self._one_step = estimator.config.iterations <= 1 and estimator.config.linearise_at == "predicted"
+        #: the estimation steps taken by the one-call kernel (:func:`agents.qp.condensed.estimation_step`)
+        self.one_call_steps = 0
         self._max_step = float(np.deg2rad(controller.config.max_goal_step_deg))
         step = controller.config.displacement_step  # the controller's trust bound (eq. 14's neighbourhood)
         self._trust = np.zeros(6) if step is None else np.array([step[0]] * 3 + [step[1]] * 3, dtype=np.float64)
@@ -143,12 +151,12 @@ class FusedCupStep:
             return self.model.jacobian(x)
         return self.model.stiffness(x)
 
-    def _linearise(self, x: Array) -> tuple[Array, Array, Array, Array]:
-        """(slope, L, G, Hessian) of the local cup model at x (fresh arrays)."""
+    def _linearise(self, x: Array) -> tuple[Array, Array, Array, Array, Array]:
+        """(slope, L, G, Hessian, the three stacked) of the local cup model at x (fresh arrays)."""
         slope = self._slope(x)
         out = np.empty((3, 6, 6))
         k.linearise(slope, x, LENGTH, EIG_FLOOR, out[0], out[1], out[2])  # both QPs' linearise()
-        return slope, out[0], out[1], out[2]
+        return slope, out[0], out[1], out[2], out
 
     def estimate(self, wrist_position: Array, wrist_rotation: Array, reading: Array) -> Estimate:
         """:meth:`TiltEstimator.update` on the kernels."""
@@ -164,19 +172,36 @@ class FusedCupStep:
         limit = cfg.max_contact_offset if cfg.estimate_contact_offset else 0.0
         result = None
         iterations = max(1, cfg.iterations)
+        final = np.empty(k.STATE_SIZE + 6)
+        solved = False  # by the one-call estimation step, the state at the new estimate in final
         for iteration in range(iterations):
             k.observe(geometry, est.angle, est.contact_offset, wrist_position, wrist_rotation, reading, state, W)
             X = state[k.X_AT:]
             if cfg.linearise_at == "predicted":
                 X_lin = X.copy()
-                slope, L, G, H = self._linearise(X_lin)
+                slope, L, G, H, LG = self._linearise(X_lin)
                 X_m = model.displacement(W)
             else:
                 X_m = model.displacement(W)
                 X_lin = X_m
-                slope, L, G, H = self._linearise(X_lin)
-            k.estimator_parameters(geometry, state, W, v_r, X_m, L, G, est.angle, est.contact_offset, limit, vec,
-                                   self._est_at)
+                slope, L, G, H, LG = self._linearise(X_lin)
+            if self._one_step and self._est_condensed and backend == "daqp" and not self._est_params:
+                self._scalars[:] = (est.angle, est.contact_offset, limit, est.max_angle, self._offset_weight)
+                start = time.perf_counter()
+                if condensed.estimation_step(geometry, self._buf, X_m, LG, vec, self._est_at, wrist_position,
+                                             wrist_rotation, reading, final):
+                    elapsed = time.perf_counter() - start
+                    est.angle, est.contact_offset = float(self._scalars[0]), float(self._scalars[1])
+                    x = self._buf[condensed.STEP_X:].copy()
+                    result = QPResult(values={"v": x[:12], "offset_rate": x[12:13].reshape(())}, status="optimal",
+                                      ok=True, backend="condensed", solve_time=elapsed, solver_time=elapsed,
+                                      objective=float(x[13]))
+                    solved = True
+                    self.one_call_steps += 1
+                    break
+            else:
+                k.estimator_parameters(geometry, state, W, v_r, X_m, L, G, est.angle, est.contact_offset, limit, vec,
+                                       self._est_at)
             if self._est_params:  # written in place at every step from now on
                 qp.mark_assigned(self._est_params)
                 self._est_params = []
@@ -192,9 +217,9 @@ class FusedCupStep:
             est.contact_offset = min(max(est.contact_offset + float(result.values["offset_rate"]), -limit), limit)
             if iteration + 1 < iterations:
                 v_r[:] = 0.0  # further iterations relinearise at the new estimate and current wrist
-        final = np.empty(k.STATE_SIZE + 6)
-        k.observe(geometry, est.angle, est.contact_offset, wrist_position, wrist_rotation, reading,
-                  final[:k.STATE_SIZE], final[k.STATE_SIZE:])
+        if not solved:
+            k.observe(geometry, est.angle, est.contact_offset, wrist_position, wrist_rotation, reading,
+                      final[:k.STATE_SIZE], final[k.STATE_SIZE:])
         s = BlockState(est.angle, final[k.R_O:k.R_O + 9].reshape(3, 3), final[k.P_O:k.P_O + 3],
                        final[k.R_C:k.R_C + 9].reshape(3, 3), final[k.P_C:k.P_C + 3],
                        final[k.R_W:k.R_W + 9].reshape(3, 3), final[k.P_W:k.P_W + 3], final[k.P_RE:k.P_RE + 3],
@@ -240,7 +265,7 @@ class FusedCupStep:
         _, final, L, slope = self._last
         s = estimate.state
         if ctl.config.linearise_at == "estimate":
-            slope, L, _, _ = self._linearise(s.X)
+            slope, L, _, _, _ = self._linearise(s.X)
         goal = min(max(reference - s.angle, -self._max_step), self._max_step)
         previous = self._default_previous if ctl.previous_forces is None else ctl.previous_forces
         assert ctl.initial_wrist_rotation is not None, "call reset() first"
