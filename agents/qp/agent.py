@@ -305,8 +305,9 @@ class QPAgent:
         (``docs/qp_speed.md``), a few seconds to load the cache later. Done in the first
         episode's first act(), that is a pause between two steps with the wrist still (on
         a rig: the robot holding its set-point) and an act() time far off every other.
-        One act() on the nominal start here compiles them; the agent is then reset as
-        before, so the episode's actions are those of an agent never warmed up.
+        Two act() on the nominal start here compile them (the first checks the condensed QPs
+        against the full ones, the second takes the one-call estimation step); the agent is
+        then reset as before, so the episode's actions are those of an agent never warmed up.
         """
         global _KERNELS_WARM
         task = self.task
@@ -315,7 +316,8 @@ class QPAgent:
         obs[OBS_SLICES["wrist_pos"]] = task.initial_wrist_position
         obs[OBS_SLICES["wrist_quat"]] = task.initial_wrist_quat
         tare = self._tare
-        self.act(obs)
+        for _ in range(2):  # the second act() takes the paths the first one checks (the condensed estimation step)
+            self.act(obs)
         self.effector_qp.reset(task)
         self.failures, self.steps, self.info, self._tare = 0, 0, {}, tare
         self.degradations = dict.fromkeys(DEGRADATIONS, 0)
