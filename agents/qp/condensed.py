@@ -209,9 +209,10 @@ def estimation_solve(vec: Array, at: IntArray, q_v: Array, offset_weight: float,
 
 #: The estimation step's buffer (:func:`estimation_step`): the predicted state (STATE_SIZE), its wrench (6), the
 #: wrist's twist (6), eq. 7's diagonal (12), angle, offset, the offset's limit, the largest angle, the offset's
-#: regularisation, then the solution (14, as :func:`estimation_solve` writes it).
+#: regularisation, the largest change of the angle per step (inf: none), then the solution (14, as
+#: :func:`estimation_solve` writes it).
 STEP_STATE, STEP_W, STEP_VR, STEP_QV, STEP_SCALARS, STEP_X = 0, sk.STATE_SIZE, sk.STATE_SIZE + 6, sk.STATE_SIZE + 12, \
-    sk.STATE_SIZE + 24, sk.STATE_SIZE + 29
+    sk.STATE_SIZE + 24, sk.STATE_SIZE + 30
 STEP_SIZE = STEP_X + 14
 
 
@@ -220,8 +221,9 @@ def estimation_step(geometry: Array, buf: Array, X_m: Array, LG: Array, vec: Arr
                     wrist_position: Array, wrist_rotation: Array, reading: Array, final: Array) -> bool:
     """One estimation step after the cup model's queries, in one call: the estimation QP's parameters
     (:func:`agents.qp.step_kernels.estimator_parameters`), its exact solve (:func:`estimation_solve`), the new
-    angle and offset (clipped as :meth:`agents.qp.estimator.TiltEstimator.update` clips them, into the buffer's
-    scalars) and the state there (:func:`agents.qp.step_kernels.observe`, into ``final``: state, wrench).
+    angle and offset (the rate and both clipped as :meth:`agents.qp.estimator.TiltEstimator.update` clips them,
+    into the buffer's scalars) and the state there (:func:`agents.qp.step_kernels.observe`, into ``final``:
+    state, wrench).
 
     ``buf``: see :data:`STEP_SIZE`; ``LG``: the linearisation's L and G (``LG[0]``, ``LG[1]``). False when the
     condensed problem degenerates: the parameters are written, the angle and offset unchanged (solve in full).
@@ -234,7 +236,8 @@ def estimation_step(geometry: Array, buf: Array, X_m: Array, LG: Array, vec: Arr
     x = buf[STEP_X:STEP_SIZE]
     if not estimation_solve(vec, at, buf[STEP_QV:STEP_SCALARS], scalars[4], x):
         return False
-    angle = min(max(angle + x[4], 0.0), scalars[3])
+    rate = min(max(x[4], -scalars[5]), scalars[5])
+    angle = min(max(angle + rate, 0.0), scalars[3])
     offset = min(max(offset + x[12], -limit), limit)
     scalars[0], scalars[1] = angle, offset
     sk.observe(geometry, angle, offset, wrist_position, wrist_rotation, reading, final[:sk.STATE_SIZE],

@@ -186,7 +186,8 @@ class FusedCupStep:
                 X_lin = X_m
                 slope, L, G, H, LG = self._linearise(X_lin)
             if self._one_step and self._est_condensed and backend == "daqp" and not self._est_params:
-                self._scalars[:] = (est.angle, est.contact_offset, limit, est.max_angle, self._offset_weight)
+                self._scalars[:] = (est.angle, est.contact_offset, limit, est.max_angle, self._offset_weight,
+                                    est.max_rate)
                 start = time.perf_counter()
                 if condensed.estimation_step(geometry, self._buf, X_m, LG, vec, self._est_at, wrist_position,
                                              wrist_rotation, reading, final):
