@@ -325,7 +325,7 @@ class BlockTiltEnv(MujocoEnv):
         scene = self.scene
         if scene.compiled_truth:  # the same step in one compiled call (Scene.step_action)
             array = np.asarray(action, dtype=np.float64)
-            if array.shape != (6,) or not scene.step_action(array, self._action_scale):
+            if array.shape != (6,) or not scene.step_action(array):
                 checked_action(action)  # raises the error of a wrong shape or a value not finite: nothing moved
                 raise AssertionError("unreachable: the compiled step refused a finite action")
         else:

@@ -119,21 +119,41 @@ def step_period(model: int, data: int, mocap_pos: np.ndarray, mocap_quat: np.nda
     return broke
 
 
+def step_constants(scale: np.ndarray, world_from_task: np.ndarray, fractions: np.ndarray, A: np.ndarray,
+                   A_weight: np.ndarray, b: np.ndarray, model: int, data: int, seal: int,
+                   segments: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`step_action`'s constants and integers, each in one array (fewer arguments: a cheaper call)."""
+    constants = np.concatenate([scale, np.ravel(world_from_task), fractions, np.ravel(A), np.ravel(A_weight), b])
+    integers = np.concatenate([[model, data, seal, len(fractions), len(b), len(segments)],
+                               np.ravel(segments)]).astype(np.int64)
+    return constants, integers
+
+
 @njit(cache=True)
-def step_action(action: np.ndarray, scale: np.ndarray, world_from_task: np.ndarray, model: int, data: int,
-                mocap_pos: np.ndarray, mocap_quat: np.ndarray, fractions: np.ndarray, segments: np.ndarray, seal: int,
-                eq_active: np.ndarray, contact: np.ndarray, world_z: np.ndarray, A: np.ndarray, A_weight: np.ndarray,
-                b: np.ndarray) -> int:  # pragma: no cover - compiled
+def step_action(action: np.ndarray, constants: np.ndarray, integers: np.ndarray, mocap_pos: np.ndarray,
+                mocap_quat: np.ndarray, eq_active: np.ndarray, contact: np.ndarray,
+                world_z: np.ndarray) -> int:  # pragma: no cover - compiled
     """The environment's step of ``action`` (6, task frame, unit-scaled): -1 if not finite (nothing moved), else
     1 when the seal broke in the period, 0 otherwise.
 
     As ``BlockTiltEnv.step`` and :meth:`Scene.move_wrist <suction_gym.sim.scene.Scene.move_wrist>`
-    compute it: clipped to [-1, 1], times ``scale``, into the world by ``world_from_task``, the
-    rotation's angle from its dot product, then :func:`step_period`.
+    compute it: clipped to [-1, 1], times the action scale, into the world by
+    ``world_from_task``, the rotation's angle from its dot product, then :func:`step_period`.
+    ``constants`` and ``integers`` from :func:`step_constants`.
     """
     for i in range(6):
         if not math.isfinite(action[i]):
             return -1
+    model, data, seal = integers[0], integers[1], integers[2]
+    n_fractions, n_rows, n_segments = integers[3], integers[4], integers[5]
+    segments = integers[6:6 + 3 * n_segments].reshape(n_segments, 3)
+    scale = constants[0:6]
+    world_from_task = constants[6:15].reshape(3, 3)
+    fractions = constants[15:15 + n_fractions]
+    at = 15 + n_fractions
+    A = constants[at:at + 6 * n_rows].reshape(n_rows, 6)
+    A_weight = constants[at + 6 * n_rows:at + 9 * n_rows].reshape(n_rows, 3)
+    b = constants[at + 9 * n_rows:at + 10 * n_rows]
     twist = np.empty(6)
     for i in range(6):
         twist[i] = min(max(action[i], -1.0), 1.0) * scale[i]

@@ -194,9 +194,10 @@ class Scene:
             raise ValueError("the compiled step needs world_from_task to be a signed permutation (a turn by k pi / 2)")
         self._world_from_task_c = np.ascontiguousarray(w)
         seal, eq_active, contact, world_z, A, A_weight, b = self._seal_arguments
-        self._step_arguments = (self._world_from_task_c, self._model_address, self._data_address, self._mocap_pos,
-                                self._mocap_quat, self._chunk_fractions, self._move_segments, seal, eq_active, contact,
-                                world_z, A, A_weight, b)
+        constants, integers = kernels.step_constants(
+            np.asarray(self.task.action_scale, dtype=np.float64), self._world_from_task_c, self._chunk_fractions, A,
+            A_weight, b, self._model_address, self._data_address, seal, self._move_segments)
+        self._step_arguments = (constants, integers, self._mocap_pos, self._mocap_quat, eq_active, contact, world_z)
         ft, mount_z, weight_z, com_z, self._sensor_bias, self._sensor_std = self.sensor.signals(d, ids)
         sensor = np.concatenate([[weight_z, com_z], self._sensor_bias, self._sensor_std])
         self._truth_constants = kernels.truth_constants(
@@ -224,7 +225,7 @@ class Scene:
             self._warm_up_kernels()
 
     def _warm_up_kernels(self) -> None:
-        assert kernels.step_action(np.full(6, np.nan), self.task.action_scale, *self._step_arguments) == -1
+        assert kernels.step_action(np.full(6, np.nan), *self._step_arguments) == -1
         kernels.step_period(self._model_address, self._data_address, self._mocap_pos, self._mocap_quat,
                             np.zeros(3), self._x_axis, 0.0, self._chunk_fractions, np.zeros((0, 3), dtype=np.int64),
                             *self._seal_arguments)
@@ -242,14 +243,15 @@ class Scene:
                          seal, scratch.eq_active, scratch.sensordata[adr:adr + 6], scratch.xmat[ids.effector_body, 6:9],
                          *self._approach_arguments[10:])
 
-    def step_action(self, action: Array, scale: Array) -> bool:
+    def step_action(self, action: Array) -> bool:
         """The environment's step (:attr:`compiled_truth`): the wrist by the clipped, scaled task twist ``action``.
 
         One compiled call (:func:`~suction_gym.sim.kernels.step_action`): bitwise
         ``move_wrist(world_from_task @ twist[:3], world_from_task @ twist[3:])`` with
-        ``twist = clip(action, -1, 1) * scale``. False, with nothing moved, when ``action`` is not finite.
+        ``twist = clip(action, -1, 1) * task.action_scale``. False, with nothing moved, when
+        ``action`` is not finite.
         """
-        status = kernels.step_action(action, scale, *self._step_arguments)
+        status = kernels.step_action(action, *self._step_arguments)
         if status == 1:
             self.effector.seal_broke = True
         return status >= 0
