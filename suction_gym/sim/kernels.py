@@ -10,7 +10,8 @@ installed) runs the environment's step in two calls instead of a few hundred Pyt
   (``stepping="python"``) does;
 * :func:`observe_and_truth` reads the observation's wrist pose and F/T reading and the step's
   truth (tilt, pivot-edge points, contact wrench, seal margin, cup bend, the table's forces on
-  the edge) from the data.
+  the edge) from the data;
+* :func:`approach` runs the start's approach (``Scene.approach``'s loop) at a reset.
 
 Bitwise the Python path's values: the set-points' quaternions come from MuJoCo's own
 ``mju_axisAngle2Quat`` and ``mju_mulQuat``; every matrix product numpy computed with BLAS is
