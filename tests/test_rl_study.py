@@ -223,3 +223,11 @@ def test_a_gated_micro_study_records_where_its_gate_opened_and_its_closed_episod
     assert seed["nominal_identical_to_base"] == 1
     page = (tmp_path / "o/rl_study.md").read_text()
     assert "## Where the gate opened" in page and "gated residual SAC" in page
+
+
+@pytest.mark.parametrize("raw_dir", sorted(p.parent for p in (Path(rl_study.__file__).resolve().parents[2] / "docs")
+                                           .rglob("rl_study_raw/manifest.json")), ids=lambda p: p.parent.name)
+def test_the_committed_study_pages_regenerate_from_their_raw_results(tmp_path: Path, raw_dir: Path) -> None:
+    rl_study.render(raw_dir, tmp_path)
+    for name in ("rl_study.json", "rl_study.md"):
+        assert (tmp_path / name).read_bytes() == (raw_dir.parent / name).read_bytes(), f"{raw_dir.parent / name}"
