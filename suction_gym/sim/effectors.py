@@ -28,6 +28,7 @@ from suction_gym.config import ConfigError
 from suction_gym.mechanics.cup_kinematics import displacement_to_joints, joints_to_displacement
 from suction_gym.mechanics.seal import ring_seal_limits
 from suction_gym.sim.cup_law import CupLaw
+from suction_gym.sim.kernels import cup_bend
 from suction_gym.tasks import Task, TaskConfig
 
 if TYPE_CHECKING:
@@ -357,18 +358,10 @@ class SuctionCup(Effector):
         return joints_to_displacement(self.scene.data.qpos[adr:adr + 6], self.task.cup_neutral_length)
 
     def bend(self) -> float:
-        # the lip's rotation in the rigid end's frame from its hinges, rigid_end_from_lip = Rx(ax) Ry(ay) Rz(az)
-        # (mechanics.cup_kinematics); X's rotation is its inverse, whose rotation vector has the same x, y norm.
-        # Scalar Python: the x, y parts of the rotation vector from the antisymmetric part of the matrix.
+        # the lip's rotation in the rigid end's frame from its hinges (mechanics.cup_kinematics)
         adr = self._qpos_adr + 3
         ax, ay, az = self.scene.data.qpos[adr:adr + 3].tolist()
-        ca, sa, cb, sb, cc, sc = math.cos(ax), math.sin(ax), math.cos(ay), math.sin(ay), math.cos(az), math.sin(az)
-        r00, r11, r22 = cb * cc, -sa * sb * sc + ca * cc, ca * cb
-        r02, r20 = sb, -ca * sb * cc + sa * sc
-        r12, r21 = -sa * cb, ca * sb * sc + sa * cc
-        angle = math.acos(max(-1.0, min(1.0, 0.5 * (r00 + r11 + r22 - 1.0))))
-        scale = 0.5 if angle < 1e-6 else angle / (2.0 * math.sin(angle))
-        return scale * math.hypot(r21 - r12, r02 - r20)
+        return float(cup_bend(ax, ay, az))
 
 
 class PointFinger(Effector):

@@ -73,6 +73,22 @@ def struct_address(struct: mujoco.MjModel | mujoco.MjData) -> int:
 
 
 @njit(cache=True)
+def cup_bend(ax: float, ay: float, az: float) -> float:
+    """The lip's bend, rad: the x, y norm of the rotation vector of rigid_end_from_lip = Rx(ax) Ry(ay) Rz(az).
+
+    X's rotation is its inverse, whose rotation vector has the same x, y norm; taken from the
+    antisymmetric part of the matrix, in scalars (the Python stepping calls this too).
+    """
+    ca, sa, cb, sb, cc, sc = math.cos(ax), math.sin(ax), math.cos(ay), math.sin(ay), math.cos(az), math.sin(az)
+    m00, m11, m22 = cb * cc, -sa * sb * sc + ca * cc, ca * cb
+    m02, m20 = sb, -ca * sb * cc + sa * sc
+    m12, m21 = -sa * cb, ca * sb * sc + sa * cc
+    angle = math.acos(max(-1.0, min(1.0, 0.5 * (m00 + m11 + m22 - 1.0))))
+    scale = 0.5 if angle < 1e-6 else angle / (2.0 * math.sin(angle))
+    return scale * math.hypot(m21 - m12, m02 - m20)
+
+
+@njit(cache=True)
 def _seal_exceeded(A: np.ndarray, A_weight: np.ndarray, b: np.ndarray, contact: np.ndarray,
                    world_z: np.ndarray) -> bool:  # pragma: no cover - compiled
     for i in range(b.shape[0]):
@@ -292,14 +308,7 @@ def observe_and_truth(obs: np.ndarray, truth: np.ndarray, noise: np.ndarray, ref
         truth[SEAL_MARGIN] = slack.min() / b[0]
     else:
         truth[SEAL_MARGIN] = -math.inf
-    ax, ay, az = hinges[0], hinges[1], hinges[2]
-    ca, sa, cb, sb, cc, sc = math.cos(ax), math.sin(ax), math.cos(ay), math.sin(ay), math.cos(az), math.sin(az)
-    m00, m11, m22 = cb * cc, -sa * sb * sc + ca * cc, ca * cb
-    m02, m20 = sb, -ca * sb * cc + sa * sc
-    m12, m21 = -sa * cb, ca * sb * sc + sa * cc
-    angle = math.acos(max(-1.0, min(1.0, 0.5 * (m00 + m11 + m22 - 1.0))))
-    scale = 0.5 if angle < 1e-6 else angle / (2.0 * math.sin(angle))
-    truth[BEND] = scale * math.hypot(m21 - m12, m02 - m20)
+    truth[BEND] = cup_bend(hinges[0], hinges[1], hinges[2])
     # the table's normal force on each end of the pivot edge: block-table contacts within 1 cm of an end
     truth[NORMAL_FORCES] = 0.0
     truth[NORMAL_FORCES + 1] = 0.0
