@@ -1,4 +1,4 @@
-"""RL study: residual SAC against SAC from scratch and the base agent (``--help``).
+"""RL study: residual SAC variants and SAC from scratch against the base agent (``--help``).
 
 The same command as ``suction-gym-study-rl``; its code is :mod:`agents.experiments.cli.study_rl`.
 """

@@ -3,7 +3,7 @@
 - :mod:`agents.experiments.paper`: the paper's scenario lists (Sec. 7.4), the baseline
   suite, the paper's numbers beside ours, ``run_paper_suite``;
 - :mod:`agents.experiments.figures`: the paper's figures from a suite's episodes;
-- :mod:`agents.experiments.rl_study`: residual SAC against SAC from scratch and the base agent;
+- :mod:`agents.experiments.rl_study`: residual SAC variants and SAC from scratch against the base agent;
 - :mod:`agents.experiments.cli`: the command lines (``suction-gym-evaluate``, ``-train``,
   ``-study-rl``, ``-twin``), also run as ``python scripts/<name>.py``.
 

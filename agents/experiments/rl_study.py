@@ -647,12 +647,21 @@ def _pct_ci(ci: Sequence[float]) -> str:
     return f"[{100 * ci[0]:+.0f}, {100 * ci[1]:+.0f}] pp"
 
 
+def _title(methods: Sequence[str]) -> str:
+    """What the page compares: the methods it ran, then the base agent."""
+    names = [LABELS[m] for m in methods]
+    if not names:
+        return "the base agent"
+    listed = names[0] if len(names) == 1 else ", ".join(names[:-1]) + " and " + names[-1]
+    return f"{listed} against the base agent"
+
+
 def markdown(report: dict[str, Any], manifest: dict[str, Any], timing: dict[str, Any], raw_dir: str,
              measurements: Sequence[dict[str, Any]] = (), commentary: str = "") -> str:
     """The study's Markdown page from its summary, manifest, timing, benchmark measurements and commentary."""
     s, agg, base, v = report["settings"], report["aggregate"], report["base"], report["verdicts"]
     runtime = manifest.get("runtime", {})
-    lines = ["# RL study: residual SAC against SAC from scratch and the base agent", ""]
+    lines = [f"# RL study: {_title(report['methods'])}", ""]
     if s["base"] != "qp":
         lines += [f"> **Base agent: `{s['base']}`, not the paper's QP agent.**", ""]
     commit = report["commit"] or "unknown"

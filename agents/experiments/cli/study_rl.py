@@ -1,4 +1,4 @@
-"""RL study: residual SAC against SAC from scratch and the base agent (:mod:`agents.experiments.rl_study`).
+"""RL study: residual SAC variants and SAC from scratch against the base agent (:mod:`agents.experiments.rl_study`).
 
 Writes the raw results (``rl_study_raw/``: the manifest with the commit and the configs'
 hash, every run's evaluation episodes, the times) and, from them, ``rl_study.json``,
