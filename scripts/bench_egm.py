@@ -131,6 +131,8 @@ def _env_row(args: argparse.Namespace) -> tuple[str, dict[str, Any]]:
         agent = _agent(args.agent)
         angles = []
         for episode in range(args.episodes):
+            if hasattr(agent, "prepare"):
+                agent.prepare(env)  # compile before the reset engages the rig (QPAgent.prepare)
             obs, _ = env.reset(seed=episode)
             agent.reset(env)
             done = False

@@ -37,6 +37,8 @@ def twin():
 
 
 def _run(env: gym.Env, agent, twin: TwinProcess) -> tuple[dict, list[float]]:
+    if hasattr(agent, "prepare"):
+        agent.prepare(env)  # an empty numba cache compiles here, before the streams run (else: ft_timeout)
     obs, info = env.reset(seed=0)
     agent.reset(env)
     errors = []

@@ -256,6 +256,18 @@ class QPAgent:
         return None if self.effector_qp is None else self.effector_qp.controller
 
     # ------------------------------------------------------------------ episode
+    def prepare(self, env: Any) -> None:
+        """Compile the QPs and the step's kernels for ``env``'s task now, before ``env.reset()``.
+
+        On a rig ``env.reset()`` approaches, seals and preloads the cup and the F/T and EGM
+        streams run from then on: a first compile after it (about 30 s of CPU on an empty
+        numba cache, holding the interpreter) starves their threads, and the rig faults
+        (``ft_timeout``). :func:`~suction_gym.evaluation.runner.run_episode` calls this
+        before the env's reset; ``reset(env)`` after it is then cheap and leaves the agent
+        as a plain reset does.
+        """
+        self.reset(env)
+
     def reset(self, env: Any) -> None:
         """Read the nominal task, load the cup model, compile the QPs (once per task)."""
         task: Task = env.unwrapped.task

@@ -58,6 +58,11 @@ class PolicyAgent:
         self.gate = gate
         self.info: dict[str, Any] = {}
 
+    def prepare(self, env: Any) -> None:
+        """The base agent's compiles before ``env.reset()`` (:meth:`agents.qp.agent.QPAgent.prepare`)."""
+        if self.base is not None and hasattr(self.base, "prepare"):
+            self.base.prepare(env)
+
     def reset(self, env: Any) -> None:
         """Reset the base agent (residual policies) and the gate, and check the observation size."""
         extra = 0 if self.base is None else 6 + (1 if self.gate is not None else 0)

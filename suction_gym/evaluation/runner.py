@@ -43,6 +43,9 @@ def run_episode(env: gym.Env, agent: Any, seed: int, callback: StepCallback | No
     target, return, extreme forces, margins and slip, act() times, the estimation
     error when the agent estimates the angle) and its per-step ``trace``.
     """
+    prepare = getattr(agent, "prepare", None)
+    if prepare is not None:  # compiles before the reset engages a rig (agents.qp.agent.QPAgent.prepare)
+        prepare(env)
     obs, info = env.reset(seed=seed)
     agent.reset(env)
     trace: dict[str, list[Any]] = {key: [] for key in TRACE_KEYS}

@@ -56,6 +56,8 @@ def _demo(twin: Twin, agent_name: str, episodes: int) -> None:
                    angle_estimator=estimator)
     try:
         for episode in range(episodes):
+            if hasattr(agent, "prepare"):
+                agent.prepare(env)  # compile before the reset engages the rig (QPAgent.prepare)
             obs, info = env.reset(seed=episode)
             agent.reset(env)
             done, steps, start = False, 0, time.monotonic()
