@@ -26,15 +26,32 @@ ENV_ID = "suction_gym/BlockTilt-v0"
 QUIET = {"progress": False}
 
 
-def _episode(agent: QPAgent, seed: int = 0, **env_kwargs) -> tuple[dict, QPAgent]:
-    env = gym.make(ENV_ID, **env_kwargs)
+def _run(env: gym.Env, agent: QPAgent, seed: int) -> tuple[dict, list[float]]:
+    """One episode on ``env`` (closed after it): the last info and the agent's estimate at each step (deg)."""
     obs, info = env.reset(seed=seed)
     agent.reset(env)
     terminated = truncated = False
+    estimates = []
     while not (terminated or truncated):
         obs, _, terminated, truncated, info = env.step(agent.act(obs))
+        estimates.append(float(np.rad2deg(agent.info.get("estimated_angle", np.nan))))
     env.close()
+    return info, estimates
+
+
+def _episode(agent: QPAgent, seed: int = 0, **env_kwargs) -> tuple[dict, QPAgent]:
+    info, _ = _run(gym.make(ENV_ID, **env_kwargs), agent, seed)
     return info, agent
+
+
+def _heavy_suite_episode(seed: int, **overrides) -> tuple[dict, QPAgent, list[float]]:
+    """The robust suite's heavy scenario at ``seed`` with ``qp_robust`` (``overrides`` on its config)."""
+    from agents.experiments.robust import make_env, robust_suite
+
+    heavy = {s.name: s for s in robust_suite()}["heavy"]
+    agent = make_agent("qp_robust", calibration=QUIET, **overrides)
+    info, estimates = _run(make_env(heavy), agent, seed)
+    return info, agent, estimates
 
 
 def test_the_robust_preset_moves_only_named_switches_off_the_paper() -> None:
@@ -231,18 +248,8 @@ def test_the_softened_cones_free_the_heavy_block_held_at_eight_degrees() -> None
     Without the softened cones the agent holds there for good; with them it plans the least violation and ends
     at 60 deg without slipping (the true friction carries it).
     """
-    from agents.experiments.robust import make_env, robust_suite
-
-    heavy = {s.name: s for s in robust_suite()}["heavy"]
     for overrides, success in (({}, True), ({"controller": {"cone_slack_weight": None}}, False)):
-        env = make_env(heavy)
-        obs, info = env.reset(seed=26)
-        agent = make_agent("qp_robust", calibration=QUIET, **overrides)
-        agent.reset(env)
-        terminated = truncated = False
-        while not (terminated or truncated):
-            obs, _, terminated, truncated, info = env.step(agent.act(obs))
-        env.close()
+        info, agent, _ = _heavy_suite_episode(26, **overrides)
         assert info["is_success"] == success, (overrides, np.rad2deg(info["object_angle"]), info["failure_reasons"])
         if success:
             assert agent.degradations["soft_cone"] > 0 and info["max_edge_slip"] < 1e-3
@@ -277,20 +284,8 @@ def test_the_bounded_estimate_rate_frees_the_heavy_block_held_at_nine_degrees() 
     throws it further; every plan at those estimates is infeasible and the agent holds for good. With the
     estimate's change bounded per step (``estimator.max_rate_deg``) it follows the block to 60 deg.
     """
-    from agents.experiments.robust import make_env, robust_suite
-
-    heavy = {s.name: s for s in robust_suite()}["heavy"]
     for overrides, success in (({}, True), ({"estimator": {"max_rate_deg": None}}, False)):
-        env = make_env(heavy)
-        obs, info = env.reset(seed=38)
-        agent = make_agent("qp_robust", calibration=QUIET, **overrides)
-        agent.reset(env)
-        terminated = truncated = False
-        estimates = []
-        while not (terminated or truncated):
-            obs, _, terminated, truncated, info = env.step(agent.act(obs))
-            estimates.append(np.rad2deg(agent.info["estimated_angle"]))
-        env.close()
+        info, _, estimates = _heavy_suite_episode(38, **overrides)
         assert info["is_success"] == success, (overrides, np.rad2deg(info["object_angle"]), info["failure_reasons"])
         steps = np.abs(np.diff(estimates))
         if success:
