@@ -264,8 +264,10 @@ class QPAgent:
         numba cache, holding the interpreter) starves their threads, and the rig faults
         (``ft_timeout``). :func:`~suction_gym.evaluation.runner.run_episode` calls this
         before the env's reset; ``reset(env)`` after it is then cheap and leaves the agent
-        as a plain reset does.
+        as a plain reset does. Once compiled for this task (a later episode), it does nothing.
         """
+        if _KERNELS_WARM and self.effector_qp is not None and self.task is env.unwrapped.task:
+            return
         self.reset(env)
 
     def reset(self, env: Any) -> None:
