@@ -15,9 +15,11 @@ Two tables, every figure measured interleaved with the others (the machine is sh
   ``--timestep``.
 * **throughput**: env steps per second, resets included, as
   ``gymnasium.utils.performance.benchmark_step`` counts them, for BlockTilt-v0 and for
-  Gymnasium's ``Pusher-v5`` (also 50 ms of simulated time per step), and for
-  BlockTilt-v0 at other physics timesteps given by ``--timestep`` (set-points and
-  seal checks kept at the preset's times, e.g. every 10 ms).
+  Gymnasium's ``Pusher-v5`` (also 50 ms of simulated time per step), for BlockTilt-v0
+  at other physics timesteps given by ``--timestep`` (set-points and seal checks kept
+  at the preset's times, e.g. every 10 ms), and for BlockTilt-v0 as it stepped when
+  issue 16 was filed (``stepping="python"``, the chunk-by-chunk loop, at a 1 ms
+  timestep): the default's env steps/s over that is item 6's figure (goal >= 2).
 
 Times are the thread's CPU time (``time.thread_time``): waiting for a core shared with
 other processes is not counted; cache and memory contention still is. Each repeat
@@ -101,6 +103,7 @@ def _moving_raw(model: mujoco.MjModel, data: mujoco.MjData, mocap: int,
 
 
 STEPPINGS = ("compiled", "rollout", "python")
+ISSUE_START_TIMESTEP = 0.001  # s: the physics timestep when issue 16 was filed (its 654 env steps/s)
 
 
 def _overhead(args: argparse.Namespace, actions: np.ndarray, timestep: float | None = None) -> dict[str, float]:
@@ -164,6 +167,8 @@ def main() -> None:
                         help="physics steps between seal checks (default: the preset's)")
     parser.add_argument("--timestep", type=float, nargs="*", default=[],
                         help="further physics timesteps (s) whose throughput to measure beside the preset's")
+    parser.add_argument("--no-issue-start", action="store_true",
+                        help="leave out BlockTilt-v0 as issue 16 measured it (Python loop, 1 ms)")
     parser.add_argument("--no-pusher", action="store_true", help="leave out Gymnasium's Pusher-v5")
     parser.add_argument("--cup-law", type=str, nargs="*", default=[], metavar="PATH",
                         help="further cup-law JSON files whose throughput to measure beside the committed law's")
@@ -177,6 +182,10 @@ def main() -> None:
     for dt in args.timestep:
         config = _config(args, dt)
         envs[f"BlockTilt-v0 dt {dt * 1e3:g} ms"] = gym.make("suction_gym/BlockTilt-v0", task=config).unwrapped
+    issue_start = "BlockTilt-v0 issue's start"  # the Python loop at 1 ms: the stepping the issue measured
+    if not args.no_issue_start:
+        envs[issue_start] = gym.make("suction_gym/BlockTilt-v0", task=_config(args, ISSUE_START_TIMESTEP)).unwrapped
+        envs[issue_start].scene.stepping = "python"
     for path in args.cup_law:  # the same task with another cup law: its cost beside the committed one
         envs[f"BlockTilt-v0 law {path}"] = gym.make("suction_gym/BlockTilt-v0", task=preset, cup_law=path).unwrapped
     pusher_actions = None
@@ -234,6 +243,9 @@ def main() -> None:
     for name, values in rates.items():
         relative = np.median(np.array(values) / np.array(reference))
         print(f"  {name:28s} {summary(values, '.0f')}   x{relative:.2f} of the preset's")
+    if issue_start in rates:
+        gain = summary(list(np.array(reference) / np.array(rates[issue_start])), ".2f")
+        print(f"  the preset's env steps/s over the issue's start (python loop, 1 ms): {gain}   (goal >= 2)")
 
 
 if __name__ == "__main__":
