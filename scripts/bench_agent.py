@@ -1,26 +1,32 @@
-"""Time the QP agent's act(): the floors (its two QP solves), the numpy path, today's and the new compiled step.
+"""Time the QP agent's act(): the floors (its two QP solves), the numpy path and the compiled steps.
 
-In one process, on one task and agent preset, three agents side by side:
+In one process, on one task and agent preset, four agents side by side:
 
 * the **numpy path** (``kernels: numpy``, the implementation before the compiled step, kept as
   the reference);
-* **today's compiled step** (``kernels: compiled``, :mod:`agents.qp.fused_step`, with DAQP on
+* the compiled step on the **full** QPs (``kernels: compiled``, :mod:`agents.qp.fused_step`, with DAQP on
   cvxpy's full problems: ``FusedCupStep.condense(False)``);
-* the **new** compiled step: the same kernels, the two QPs condensed (:mod:`agents.qp.condensed`:
-  the estimation QP solved exactly, the control QP by DAQP on 7 or 9 variables).
+* the **condensed** compiled step: the same kernels, the two QPs condensed (:mod:`agents.qp.condensed`:
+  the estimation QP solved exactly, the control QP by DAQP on 7 or 9 variables), a dozen calls per step
+  (``FusedCupStep.whole(False)``);
+* the **whole** step (the default, :mod:`agents.qp.whole_step`): the same functions on the same numbers in
+  one kernel call from the observation to the action, DAQP called inside it, when the first control problem
+  is feasible (the retries as the condensed step takes them).
 
 1. **live**: closed-loop episodes, alternating the agents; act() is timed inside the rollout,
    between physics steps, as a rollout sees it;
 2. **replayed**: the first episode's observations replayed through the agents, interleaved
    (warm caches);
-3. the **floor**: today's two DAQP solves alone (estimation + control, ``daqp.solve`` on the
-   full problems with the parameters act() just used), re-solved right after each act(); and the
-   **new floor**: the condensed step's two solves alone, on the problems it just solved.
+3. the **floor**: the full problems' two DAQP solves alone (estimation + control, ``daqp.solve`` on
+   the full problems with the parameters act() just used), re-solved right after each act(); and the
+   **condensed floor**: the condensed step's two solves alone, on the problems it just solved (the
+   condensed and the whole step's).
 
 Times are the calling thread's CPU time (``time.thread_time_ns``): the machine is shared, and
 ratios taken in the same run hold better than times. It prints the medians, their ratios
-(new / today, each / floor), the largest difference between the paths' planned velocities,
-how many of the new step's replayed actions are today's bit for bit, and the load average.
+(whole / condensed, each / its floor), the largest difference between the paths' planned velocities,
+how many of the condensed step's replayed actions are the full QPs' bit for bit and of the whole step's
+the condensed step's, and the load average.
 Then, as before, the replay through every QP backend
 (DAQP on the compiled problems, Clarabel and CVXOPT through ``prob.solve``; wall times of
 ``info``). Examples::
@@ -46,8 +52,8 @@ from agents.qp import condensed, step_kernels
 from agents.qp.agent import QPAgent
 
 BACKENDS = ("daqp", "clarabel", "cvxopt")
-#: the numpy path (the reference), today's compiled step on the full QPs, the compiled step on the condensed QPs
-PATHS = ("numpy", "full", "condensed")
+#: the numpy path (the reference), the compiled step on the full QPs, on the condensed QPs, the whole step
+PATHS = ("numpy", "full", "condensed", "whole")
 QUIET = {"progress": False}
 
 
@@ -95,7 +101,10 @@ def live_and_replayed(preset: str, task: str, seed: int, episodes: int, repeats:
               for path in PATHS}
     obs, _ = env.reset(seed=seed)
     agents["full"].reset(env)
-    agents["full"].effector_qp.fused.condense(False)  # today's compiled step: DAQP on cvxpy's full problems
+    agents["full"].effector_qp.fused.condense(False)  # the compiled step on cvxpy's full problems
+    agents["full"].effector_qp.fused.whole(False)
+    agents["condensed"].reset(env)
+    agents["condensed"].effector_qp.fused.whole(False)  # the condensed step in its dozen calls
     live = {path: {"act": [], "floor": [], "new_floor": [], "velocity": [], "action": []} for path in PATHS}
     observations: list[np.ndarray] = []
     final = float("nan")
@@ -125,19 +134,24 @@ def summary(runs: dict[str, dict[str, list]]) -> dict[str, float]:
     """Medians (µs) and ratios of one mode (live or replayed)."""
     us = {path: float(np.median(runs[path]["act"]) / 1e3) for path in PATHS}
     floor = float(np.median(sum((runs[path]["floor"] for path in PATHS), [])) / 1e3)
-    new_floor = float(np.median(runs["condensed"]["new_floor"]) / 1e3)
+    new_floor = float(np.median(runs["condensed"]["new_floor"] + runs["whole"]["new_floor"]) / 1e3)
     gap = {path: float(np.nanmax(np.abs(np.array(runs[path]["velocity"]) - np.array(runs["numpy"]["velocity"]))))
-           for path in ("full", "condensed")}
+           for path in ("full", "condensed", "whole")}
     full, new = np.array(runs["full"]["action"]), np.array(runs["condensed"]["action"])
     same = int(np.sum(np.all(full == new, axis=1))) if full.shape == new.shape else -1
+    whole = np.array(runs["whole"]["action"])
+    whole_same = int(np.sum(np.all(whole == new, axis=1))) if whole.shape == new.shape else -1
     return {"floor_us": floor, "new_floor_us": new_floor, "numpy_us": us["numpy"], "full_us": us["full"],
-            "condensed_us": us["condensed"], "full_over_numpy": us["full"] / us["numpy"],
+            "condensed_us": us["condensed"], "whole_us": us["whole"], "full_over_numpy": us["full"] / us["numpy"],
             "condensed_over_numpy": us["condensed"] / us["numpy"], "condensed_over_full": us["condensed"] / us["full"],
+            "whole_over_condensed": us["whole"] / us["condensed"], "whole_over_numpy": us["whole"] / us["numpy"],
             "full_over_floor": us["full"] / floor, "condensed_over_floor": us["condensed"] / floor,
-            "condensed_over_new_floor": us["condensed"] / new_floor, "steps": len(runs["numpy"]["act"]),
+            "condensed_over_new_floor": us["condensed"] / new_floor, "whole_over_new_floor": us["whole"] / new_floor,
+            "steps": len(runs["numpy"]["act"]),
             "largest_velocity_gap_full": gap["full"], "largest_velocity_gap_condensed": gap["condensed"],
+            "largest_velocity_gap_whole": gap["whole"],
             "actions_as_today": same, "largest_action_change": float(np.max(np.abs(full - new), initial=0.0))
-            if same >= 0 else float("nan")}
+            if same >= 0 else float("nan"), "whole_actions_as_condensed": whole_same}
 
 
 def time_backend(env: gym.Env, observations: list[np.ndarray], preset: str, backend: str,
@@ -189,25 +203,28 @@ def main(argv: list[str] | None = None) -> int:
           f"{load_before[0]:.1f} before, {load_after[0]:.1f} after (2 cores)")
     results = {mode: summary(runs[mode]) for mode in ("live", "replayed")}
     print(f"{'':34s} {'live':>9s} {'replayed':>9s}")
-    rows = [("floor: today's two DAQP solves", "floor_us", "{:7.0f}us"),
-            ("new floor: the condensed solves", "new_floor_us", "{:7.0f}us"),
+    rows = [("floor: the full QPs' two solves", "floor_us", "{:7.0f}us"),
+            ("floor: the condensed solves", "new_floor_us", "{:7.0f}us"),
             ("act(), numpy path (reference)", "numpy_us", "{:7.0f}us"),
-            ("act(), compiled, full QPs (today)", "full_us", "{:7.0f}us"),
-            ("act(), compiled, condensed (new)", "condensed_us", "{:7.0f}us"),
-            ("new / today", "condensed_over_full", "{:8.2f}x"),
-            ("new / numpy path", "condensed_over_numpy", "{:8.2f}x"),
-            ("today / floor", "full_over_floor", "{:8.1f}x"),
-            ("new / today's floor", "condensed_over_floor", "{:8.1f}x"),
-            ("new / new floor", "condensed_over_new_floor", "{:8.1f}x")]
+            ("act(), compiled, full QPs", "full_us", "{:7.0f}us"),
+            ("act(), compiled, condensed", "condensed_us", "{:7.0f}us"),
+            ("act(), whole step (default)", "whole_us", "{:7.0f}us"),
+            ("condensed / full", "condensed_over_full", "{:8.2f}x"),
+            ("whole / condensed", "whole_over_condensed", "{:8.2f}x"),
+            ("whole / numpy path", "whole_over_numpy", "{:8.2f}x"),
+            ("full / full's floor", "full_over_floor", "{:8.1f}x"),
+            ("condensed / condensed floor", "condensed_over_new_floor", "{:8.1f}x"),
+            ("whole / condensed floor", "whole_over_new_floor", "{:8.1f}x")]
     for label, key, fmt in rows:
         print(f"{label:34s} {fmt.format(results['live'][key])} {fmt.format(results['replayed'][key])}")
     gap = {path: max(results[mode][f"largest_velocity_gap_{path}"] for mode in ("live", "replayed"))
-           for path in ("full", "condensed")}
+           for path in ("full", "condensed", "whole")}
     replay = results["replayed"]
-    print(f"largest difference from the numpy path's planned velocities: today {gap['full']:.1e}, new "
-          f"{gap['condensed']:.1e}; replayed, the new actions are today's bit for bit on {replay['actions_as_today']} "
-          f"of {replay['steps']} steps (largest change {replay['largest_action_change']:.1e}); "
-          "goal: act() <= 150 us live")
+    print(f"largest difference from the numpy path's planned velocities: full {gap['full']:.1e}, condensed "
+          f"{gap['condensed']:.1e}, whole {gap['whole']:.1e}; replayed, the condensed actions are the full QPs' bit "
+          f"for bit on {replay['actions_as_today']} of {replay['steps']} steps (largest change "
+          f"{replay['largest_action_change']:.1e}), the whole step's the condensed step's on "
+          f"{replay['whole_actions_as_condensed']}; goal: act() <= 150 us live")
 
     backends = {}
     if args.backends:

@@ -152,6 +152,31 @@ class SuctionCupQP(EffectorQP):
             return self.fused.estimate(wrist_position, wrist_rotation, reading)
         return self.estimator.update(wrist_position, wrist_rotation, reading, self.model, cfg.backend, cfg.fallback)
 
+    def whole_step(self, obs: Array, tare: Array, action_scale: Array) -> tuple[Any, ...] | Estimate | None:
+        """The compiled step from the observation to the action in two kernels (:mod:`agents.qp.whole_step`); or
+        the estimate, for :meth:`plan` (the first control problem infeasible: the retries); or None: this step
+        takes :meth:`estimate` and :meth:`plan` (the start's height still to believe, a degenerate problem...)."""
+        if self.fused is None or (self.start_offset is None and self.config.estimator.start_height != "none"):
+            return None
+        return self.fused.whole_step(obs, tare, action_scale)
+
+    def whole_report(self, final: Array, measured: Array, solve_time: float) -> dict[str, Any]:
+        """:meth:`report` of a whole step (its estimate solved condensed, its plan the first problem's)."""
+        return {
+            "estimated_contact_offset": self.estimator.contact_offset,
+            "start_offset": self.start_offset,
+            "table_offset": self.estimator.table_offset,
+            "estimated_displacement": final[step_kernels.X_AT:step_kernels.STATE_SIZE],
+            "measured_displacement": measured,
+            "contact_wrench": final[step_kernels.STATE_SIZE:],
+            "estimator_status": "optimal",
+            "estimator_backend": "condensed",
+            "estimator_solve_time": solve_time,
+            "friction": self.controller.friction,
+            "cone_violation": 0.0,
+            "crosscheck_gap": None,
+        }
+
     def _believe_start_height(self, wrist_position: Array, wrist_rotation: Array, reading: Array) -> None:
         """At the first observation: where the block's top is, from the wrist's pose and the F/T (the rig's own)."""
         offset = self.estimator.start_offset(wrist_position, wrist_rotation, reading, self.model)
@@ -358,6 +383,12 @@ class QPAgent:
         assert self.task is not None and effector_qp is not None, "call reset(env) before act()"
         start = time.perf_counter()
         obs = np.asarray(obs, dtype=np.float64)
+        estimate = None
+        if self._compiled_step:
+            whole = effector_qp.whole_step(obs, self._tare, self._action_scale)
+            if isinstance(whole, tuple):
+                return self._whole_act(whole, start)
+            estimate = whole  # estimated, the plan's retries to follow; None: the step below from its start
         wrist_position = obs[OBS_SLICES["wrist_pos"]]
         if self._compiled_step:
             wrist_rotation = np.empty((3, 3))
@@ -366,7 +397,8 @@ class QPAgent:
             wrist_rotation = quat_to_matrix(obs[OBS_SLICES["wrist_quat"]])
         reading = obs[OBS_SLICES["wrench"]] - self._tare
         reference = float(obs[OBS_SLICES["reference"]][0])
-        estimate = effector_qp.estimate(wrist_position, wrist_rotation, reading)
+        if estimate is None:
+            estimate = effector_qp.estimate(wrist_position, wrist_rotation, reading)
         t_estimate = time.perf_counter()
         plan = effector_qp.plan(estimate, reference)
         if plan.velocity is None:
@@ -401,6 +433,37 @@ class QPAgent:
             "estimate_time": t_estimate - start,
             "control_time": end - t_estimate,
             "controller_solve_time": plan.result.solve_time,
+            "act_time": end - start,
+        }
+        return action
+
+
+    def _whole_act(self, whole: tuple[Any, ...], start: float) -> NDArray[np.float32]:
+        """act()'s bookkeeping and ``info`` after a whole step (:meth:`SuctionCupQP.whole_step`): as :meth:`act`'s."""
+        action, x, final, measured, goal, threshold, prepare_time, solve_time = whole
+        end = time.perf_counter()
+        self.steps += 1
+        effector_qp = self.effector_qp
+        assert isinstance(effector_qp, SuctionCupQP)
+        self.info = {
+            "estimated_angle": effector_qp.estimator.angle,
+            "estimated_object_rotation": final[step_kernels.R_O:step_kernels.R_O + 9].reshape(3, 3),
+            "estimated_object_position": final[step_kernels.P_O:step_kernels.P_O + 3],
+            "planned_forces": x[12:24],
+            "planned_velocity": x[:12],
+            "goal": goal,
+            "normal_threshold": threshold,
+            "controller_status": "optimal",
+            "controller_backend": "daqp",
+            "hold": False,
+            "tared": self.tared,
+            "failures": self.failures,
+            "degradation": "none",
+            "degradations": dict(self.degradations),
+            **effector_qp.whole_report(final, measured, prepare_time),
+            "estimate_time": prepare_time,
+            "control_time": end - start - prepare_time,
+            "controller_solve_time": solve_time,
             "act_time": end - start,
         }
         return action

@@ -325,6 +325,13 @@ class TiltController(ContactSchedule):
         violation = float(np.max(result.values["cone_slack"])) if degradation == "soft_cone" else 0.0
         return ControlPlan(result.values["v"], forces, goal, threshold, result, self.friction, degradation, violation)
 
+    def keep_plan(self, forces: Array, threshold: float) -> None:
+        """What :meth:`solve_plan` keeps of a plan its first problem gave (no retry): the forces, eq. 10's
+        threshold, no preload run. For a step that solved that problem itself (:mod:`agents.qp.whole_step`)."""
+        self._threshold = threshold
+        self._preload_run = 0
+        self.previous_forces = forces
+
     def _preload(self, s: BlockState, threshold: float, backend: str, fallback: str | None) -> ControlPlan | None:
         """The flat block's plan: both bottom edges hold it, the wrist shapes the cup's wrench to unload the far one."""
         qp = self.preload_qp

@@ -389,6 +389,15 @@ class LocallyLinearCupModel:
             raise AttributeError(f"distinct_samples is defined for method 'llr', not {self.method!r}")
         return self._fwd.n_unique, self._inv.n_unique
 
+    def query_arguments(self) -> tuple[tuple[Any, ...], tuple[Any, ...]] | None:
+        """The compiled ``stiffness`` and ``displacement`` queries' arguments after the query (the blended
+        stiffness of :func:`agents.qp.cup_kernels.stiffness_query`, the affine fit of
+        :func:`agents.qp.cup_kernels.affine_query`, their scratch arrays last), or None where the model does not
+        answer both by those kernels. For a caller that runs the queries inside its own kernel."""
+        if self._stiffness_args is None or self._inverse_args is None:
+            return None
+        return self._stiffness_args, self._inverse_args
+
     @classmethod
     def from_dataset(cls, dataset: CalibrationDataset, **options: Any) -> LocallyLinearCupModel:
         """Build the model from a :class:`CalibrationDataset`; ``options`` as for the constructor."""

@@ -15,19 +15,22 @@ newton``) keep the numpy path: :func:`supports`.
 
 from __future__ import annotations
 
+import math
 import time
 import warnings
 from typing import Any
 
+import daqp
 import numpy as np
 from numpy.typing import NDArray
 
 from agents.qp import condensed
 from agents.qp import step_kernels as k
+from agents.qp import whole_step as ws
 from agents.qp.config import QPAgentConfig
 from agents.qp.controller import ControlPlan, TiltController
 from agents.qp.estimator import Estimate, TiltEstimator
-from agents.qp.fast_qp import QPResult
+from agents.qp.fast_qp import _DAQP_OK, QPResult
 from agents.qp.kinematics import BlockState
 from agents.qp.local_model import EIG_FLOOR, LENGTH, LocalCupModel
 from suction_gym.mechanics.rotations import matrix_to_rotvec
@@ -116,6 +119,24 @@ class FusedCupStep:
         self._zeros3 = np.zeros(3)
         self._last: tuple[Estimate, Array, Array, Array] | None = None  # estimate, state, L, slope
         self._previous_wrist: tuple[Array, Array] | None = None
+        # the whole step in two kernels (agents.qp.whole_step) where this configuration allows it
+        c = controller.config
+        self._whole_allowed = (self._one_step and config.backend == "daqp" and not config.crosscheck
+                               and estimator.config.slope == "stiffness" and c.linearise_at != "estimate"
+                               and not c.rotation_gain)
+        #: whether the whole step is on (:meth:`whole`); ``scripts/bench_agent.py`` times the per-call step beside it
+        self.whole_on = True
+        #: the steps the whole step took (the others took the per-call step)
+        self.whole_steps = 0
+        self._whole: ws.WholeStepBuffers | None = None
+        self._whole_key: tuple[int, int] | None = None
+        self._whole_tare: Array | None = None
+        self._whole_scale: Array | None = None
+        self._whole_forces: Array | None = None
+        self._wrist_in_buffers = False  # whether the last wrist pose is the buffers' (else _previous_wrist's)
+        #: None: the kernel's own DAQP call still to check against daqp.solve (the first whole step); then whether
+        #: the step calls DAQP inside its kernel (else from Python)
+        self._daqp_in_kernel: bool | None = None if ws.DAQP_IN_KERNEL else False
 
     def condense(self, on: bool) -> None:
         """Solve the two QPs condensed (:mod:`agents.qp.condensed`, the default where it applies) or, off, in full.
@@ -145,6 +166,160 @@ class FusedCupStep:
         """New episode (after the estimator's reset): no previous wrist pose."""
         self._previous_wrist = None
         self._last = None
+        self._wrist_in_buffers = False
+
+    def whole(self, on: bool) -> None:
+        """Take the common step in two kernels (:mod:`agents.qp.whole_step`, the default where it applies) or,
+        off, in the per-call step's dozen calls, which ``scripts/bench_agent.py`` times beside it."""
+        self.whole_on = bool(on)
+
+    def _whole_buffers(self) -> ws.WholeStepBuffers | None:
+        """The whole step's buffers for the current model and condensed control QP, or None where it cannot run."""
+        solver = self.controller.qp.condensed
+        if not (self.whole_on and self._whole_allowed and self._est_condensed and solver is not None
+                and solver.checked and not self._est_params and not self._ctl_params):
+            return None
+        key = (id(self.model), id(solver))
+        if key != self._whole_key:
+            queries = self.model.query_arguments() if hasattr(self.model, "query_arguments") else None
+            if queries is None:
+                self._whole_allowed = False
+                return None
+            self._hand_over_wrist()  # from the buffers being replaced
+            est, ctl = self.estimator, self.controller
+            b = ws.WholeStepBuffers(self.geometry, *queries, self._est_at, self._ctl_at, solver)
+            f = b.floats
+            cfg = est.config
+            f[ws.F_LIMIT] = cfg.max_contact_offset if cfg.estimate_contact_offset else 0.0
+            f[ws.F_MAX_ANGLE], f[ws.F_OFFSET_WEIGHT], f[ws.F_MAX_RATE] = est.max_angle, self._offset_weight, \
+                est.max_rate
+            c = ctl.config
+            f[ws.F_WEIGHT], f[ws.F_MAX_STEP] = self.weight, self._max_step
+            f[ws.F_LATE_ANGLE] = math.radians(c.late_angle_deg)  # as ContactSchedule.threshold
+            f[ws.F_LATE_FORCE], f[ws.F_NORMAL_FORCE], f[ws.F_FRICTION] = c.late_normal_force, c.normal_force, \
+                ctl.friction
+            f[ws.F_Q_DLAM:ws.F_Q_DLAM + 12] = ctl.q_dlam
+            f[ws.F_TRUST:ws.F_TRUST + 6] = self._trust
+            f[ws.F_DEFAULT_PREVIOUS:ws.F_DEFAULT_PREVIOUS + 12] = self._default_previous
+            f[ws.F_STEP + condensed.STEP_QV:ws.F_STEP + condensed.STEP_SCALARS] = self._est_q_v
+            self._whole, self._whole_key = b, key
+            self._whole_tare = self._whole_forces = self._whole_scale = None
+        return self._whole
+
+    def whole_step(self, obs: Array, tare: Array, action_scale: Array) -> tuple[Any, ...] | Estimate | None:
+        """The step from the observation (float64) to the unit action in one kernel call (DAQP inside it), when
+        its first control problem is feasible (:mod:`agents.qp.whole_step`).
+
+        ``tare``: the F/T reading's tare, ``action_scale``: the task's (the agent's). Returns (the action
+        (float32), x = (v, lambda, slacks), the state at the new estimate and its wrench, the measured
+        displacement, eq. 1's goal, eq. 10's threshold, the kernel's and the solve's seconds); or, estimated but
+        the first control problem not solved (infeasible: the retries; not condensed), the estimate, for
+        :meth:`plan`; or None: the per-call step takes this step from its start (nothing of this call kept).
+        The first whole step of the process calls DAQP from Python and checks the kernel's call against it.
+        """
+        b = self._whole_buffers()
+        if b is None:
+            return None
+        est, ctl = self.estimator, self.controller
+        f = b.floats
+        f[ws.F_ANGLE], f[ws.F_OFFSET], f[ws.F_TABLE] = est.angle, est.contact_offset, est.table_offset
+        if tare is not self._whole_tare:
+            f[ws.F_TARE:ws.F_TARE + 6] = tare
+            self._whole_tare = tare
+        if action_scale is not self._whole_scale:
+            f[ws.F_SCALE:ws.F_SCALE + 6] = action_scale
+            self._whole_scale = action_scale
+        forces = ctl.previous_forces
+        if forces is not self._whole_forces:
+            if forces is not None:
+                f[ws.F_PREV_FORCES:ws.F_PREV_FORCES + 12] = forces
+            f[ws.F_HAS_PREV_FORCES] = 0.0 if forces is None else 1.0
+            self._whole_forces = forces
+        if not self._wrist_in_buffers:
+            wrist = self._previous_wrist
+            if wrist is not None:
+                f[ws.F_PREV_POS:ws.F_PREV_POS + 3] = wrist[0]
+                f[ws.F_PREV_ROT:ws.F_PREV_ROT + 9] = np.ravel(wrist[1])
+            f[ws.F_HAS_PREV] = 0.0 if wrist is None else 1.0
+            self._wrist_in_buffers = True
+        solver = ctl.qp.condensed
+        action = np.empty(6, dtype=np.float32)
+        start = time.perf_counter()
+        if self._daqp_in_kernel:  # one call: DAQP too
+            code = ws.step(obs, f, b.ints, est.qp.parameter_vector, ctl.qp.parameter_vector, b.work, action)
+            prepared = end = time.perf_counter()
+        else:  # the first step checks the kernel's DAQP call against daqp.solve
+            code = ws.prepare(obs, f, b.ints, est.qp.parameter_vector, ctl.qp.parameter_vector, b.work)
+            prepared = time.perf_counter()
+            if code == ws.READY:
+                z, _, flag, _ = daqp.solve(solver.H, solver.f, solver.A, solver.upper, solver.lower, solver.sense)
+                code = ws.NOT_SOLVED if flag not in _DAQP_OK else \
+                    ws.READY if ws.finish(z, f, b.ints, b.work, action) else ws.NOT_FINITE
+                if self._daqp_in_kernel is None:
+                    self._check_daqp_call(b, z, flag)
+            end = time.perf_counter()
+        if code == ws.READY:
+            scalars = f[ws.F_STEP + condensed.STEP_SCALARS:ws.F_STEP + condensed.STEP_X]
+            est.angle, est.contact_offset = float(scalars[0]), float(scalars[1])
+            x = solver.x.copy()
+            forces = x[12:24]
+            threshold = float(f[ws.F_THRESHOLD])
+            ctl.keep_plan(forces, threshold)
+            f[ws.F_PREV_FORCES:ws.F_PREV_FORCES + 12] = forces
+            f[ws.F_HAS_PREV_FORCES] = 1.0
+            self._whole_forces = forces
+            solver.condensed_solves += 1
+            self.one_call_steps += 1
+            self.whole_steps += 1
+            self._last = None
+            return (action, x, f[ws.F_FINAL:ws.F_FINAL + k.STATE_SIZE + 6].copy(), f[ws.F_XM:ws.F_XM + 6].copy(),
+                    float(f[ws.F_GOAL]), threshold, prepared - start, end - prepared)
+        if code in (ws.CONTROL_DEGENERATE, ws.NOT_SOLVED, ws.NOT_FINITE):  # estimated: the plan (its retries) follows
+            return self._whole_estimate(f, prepared - start)
+        self._hand_over_wrist()  # the per-call step takes this step from its start, from the last wrist pose
+        return None
+
+    def _hand_over_wrist(self) -> None:
+        """The last wrist pose from the whole step's buffers to the per-call step's ``_previous_wrist``."""
+        if self._wrist_in_buffers and self._whole is not None:
+            f = self._whole.floats
+            self._previous_wrist = None if not f[ws.F_HAS_PREV] else (
+                f[ws.F_PREV_POS:ws.F_PREV_POS + 3].copy(), f[ws.F_PREV_ROT:ws.F_PREV_ROT + 9].reshape(3, 3).copy())
+        self._wrist_in_buffers = False
+
+    def _check_daqp_call(self, b: ws.WholeStepBuffers, z: Array, flag: int) -> None:
+        """The kernel's own DAQP call (:func:`agents.qp.whole_step.solve_daqp`) against ``daqp.solve``'s z and flag
+        on the same problem: bit for bit, or it warns and DAQP is called from Python from now on."""
+        got = ws.solve_daqp(b.floats, b.ints)
+        self._daqp_in_kernel = bool(got == flag and np.array_equal(b.solution(), z))
+        if not self._daqp_in_kernel:
+            warnings.warn(f"DAQP called from the whole step's kernel disagrees with daqp.solve (flag {got} against "
+                          f"{flag}): daqp.solve is called from now on", stacklevel=4)
+
+    def _whole_estimate(self, f: Array, elapsed: float) -> Estimate:
+        """The whole step's estimate, kept as :meth:`estimate` keeps it, for :meth:`plan` (the first control
+        problem infeasible, or not condensed): the state, the wrist pose, the estimate's objects."""
+        est, cfg = self.estimator, self.estimator.config
+        scalars = f[ws.F_STEP + condensed.STEP_SCALARS:ws.F_STEP + condensed.STEP_X]
+        est.angle, est.contact_offset = float(scalars[0]), float(scalars[1])
+        f[ws.F_PREV_POS:ws.F_PREV_POS + 12] = f[ws.F_POS:ws.F_POS + 12]
+        f[ws.F_HAS_PREV] = 1.0
+        self.one_call_steps += 1
+        x = f[ws.F_STEP + condensed.STEP_X:ws.F_STEP + condensed.STEP_SIZE].copy()
+        result = QPResult(values={"v": x[:12], "offset_rate": x[12:13].reshape(())}, status="optimal", ok=True,
+                          backend="condensed", solve_time=elapsed, solver_time=elapsed, objective=float(x[13]))
+        final = f[ws.F_FINAL:ws.F_FINAL + k.STATE_SIZE + 6].copy()
+        s = BlockState(est.angle, final[k.R_O:k.R_O + 9].reshape(3, 3), final[k.P_O:k.P_O + 3],
+                       final[k.R_C:k.R_C + 9].reshape(3, 3), final[k.P_C:k.P_C + 3],
+                       final[k.R_W:k.R_W + 9].reshape(3, 3), final[k.P_W:k.P_W + 3], final[k.P_RE:k.P_RE + 3],
+                       final[k.EDGES:k.EDGES + 6].reshape(2, 3), final[k.X_AT:k.X_AT + 6],
+                       float(est.contact_offset))
+        LG = f[ws.F_LG:ws.F_LG + 108].reshape(3, 6, 6).copy()
+        slope = f[ws.F_SLOPE:ws.F_SLOPE + 36].reshape(6, 6).copy()
+        local = LocalCupModel(f[ws.F_XLIN:ws.F_XLIN + 6].copy(), slope, LG[2], LG[0], LG[1], cfg.slope)
+        estimate = Estimate(est.angle, s, final[k.STATE_SIZE:], f[ws.F_XM:ws.F_XM + 6].copy(), local, result)
+        self._last = (estimate, final, LG[0], slope)
+        return estimate
 
     def _slope(self, x: Array) -> Array:
         if self.config.estimator.slope == "jacobian":
@@ -163,6 +338,8 @@ class FusedCupStep:
         est, cfg, model = self.estimator, self.estimator.config, self.model
         qp = est.qp
         backend, fallback = self.config.backend, self.config.fallback
+        if self._wrist_in_buffers:  # the last step was a whole one
+            self._hand_over_wrist()
         if self._previous_wrist is None:
             self._previous_wrist = (wrist_position, wrist_rotation)
         v_r = self._v_r
