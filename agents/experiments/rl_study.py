@@ -64,10 +64,13 @@ STUDY_RANGES: dict[str, Any] = {
 }
 #: The study's distributions by name (``--distribution``): "study", the one above; "low_friction", the same
 #: with the block-table friction down to 0.2, below what the robust agent assumes (0.4, cones at 0.34: its
-#: ``friction`` and ``friction_margin``), where it slips (docs/rl_study.md).
+#: ``friction`` and ``friction_margin``), where it slips (docs/rl_study.md); "table_high", the same as "study"
+#: with the table 3-7 mm higher than the agent believes (a systematic model error, one sign: the robust agent
+#: tilts the block past the target, by about 0.6 deg per mm, and ends off target, docs/rl_study_table_high/).
 DISTRIBUTIONS: dict[str, dict[str, Any]] = {
     "study": STUDY_RANGES,
     "low_friction": {**STUDY_RANGES, "friction": [0.2, 0.5]},
+    "table_high": {**STUDY_RANGES, "table_z_offset": [0.003, 0.007]},
 }
 EVAL_SEED = 700_000  # evaluation episodes: seeds EVAL_SEED + i (training envs use the run seed); --eval-seed
 NOMINAL_SEED = 800_000
