@@ -76,11 +76,15 @@ EVAL_SEED = 700_000  # evaluation episodes: seeds EVAL_SEED + i (training envs u
 NOMINAL_SEED = 800_000
 #: Share of nominal episodes in the residual_nominal method's training.
 NOMINAL_FRACTION = 0.25
-METHODS = ("scratch", "residual", "residual_nominal", "residual_gated")
+METHODS = ("scratch", "residual", "residual_nominal", "residual_gated", "residual_reference")
 #: The methods a study runs unless told otherwise.
 DEFAULT_METHODS = ("scratch", "residual")
 #: Residual methods: the base agent under a learned correction.
-RESIDUAL_METHODS = ("residual", "residual_nominal", "residual_gated")
+RESIDUAL_METHODS = ("residual", "residual_nominal", "residual_gated", "residual_reference")
+#: Residual methods that correct the base agent's action (the others: ``residual_reference``, its reference).
+ACTION_RESIDUAL_METHODS = ("residual", "residual_nominal", "residual_gated")
+#: The reference residual's scale unless told otherwise: shifts of up to 0.5 x 0.1 rad (2.9 deg).
+REFERENCE_ALPHA = 0.5
 #: The residual_gated method's gate unless told otherwise (agents.rl.gate): closed until the base agent's control QP
 #: needs a relaxation the nominal task does not (a shorter step, a widened displacement bound, soft cones, the hold)
 #: while the reference runs.
@@ -90,6 +94,7 @@ DEFAULT_GATE: dict[str, Any] = {"kind": "degradation", "open_on": ["step", "trus
 TRAIN_CONFIGS = Path(__file__).resolve().parents[2] / "configs" / "train"
 LABELS = {"scratch": "SAC from scratch", "residual": "residual SAC",
           "residual_nominal": "residual SAC, nominal mixture", "residual_gated": "gated residual SAC",
+          "residual_reference": "reference residual SAC",
           "base": "base agent"}
 RAW_DIR = "rl_study_raw"
 #: The raw-results format this module writes and reads.
@@ -247,13 +252,17 @@ def study_config(method: str, seed: int, settings: dict[str, Any]) -> Any:
                             "alpha": method_alpha(settings, method), "burn_in_steps": settings["burn_in_steps"]}
     if residual:  # only the gated method has a gate, whatever the residual config says
         data["residual"]["gate"] = (settings.get("gate") or DEFAULT_GATE) if method == "residual_gated" else None
+        data["residual"]["target"] = "reference" if method == "residual_reference" else "action"
     return train_config_from_dict(data, where=f"study {method}")
 
 
 def method_alpha(settings: dict[str, Any], method: str) -> float:
-    """A residual method's scale: ``gate_alpha`` for the gated residual when set, else ``alpha``."""
+    """A residual method's scale: ``gate_alpha`` for the gated residual when set, ``reference_alpha`` for the
+    reference residual, else ``alpha``."""
     if method == "residual_gated" and settings.get("gate_alpha") is not None:
         return float(settings["gate_alpha"])
+    if method == "residual_reference":
+        return float(settings.get("reference_alpha") or REFERENCE_ALPHA)
     return float(settings["alpha"])
 
 
@@ -293,7 +302,7 @@ def run_job(job: dict[str, Any]) -> dict[str, Any]:
 
     def make_agent(model: Any) -> PolicyAgent:
         return PolicyAgent(model, model.get_vec_normalize_env(), base=eval_base, alpha=alpha, name=method,
-                           gate=make_gate(gate_spec))
+                           gate=make_gate(gate_spec), target=config.residual.target if config.residual else "action")
 
     # a zero-initialised residual's start is its base agent's episodes (the step-0 point is then the base's)
     start_is_base = method in RESIDUAL_METHODS and not settings.get("start_eval", True)
@@ -593,7 +602,7 @@ def plot(agg: dict[str, Any], base: dict[str, Any], path: Path, title: str) -> N
 
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
     colors = {"scratch": "tab:red", "residual": "tab:blue", "residual_nominal": "tab:green",
-              "residual_gated": "tab:purple"}
+              "residual_gated": "tab:purple", "residual_reference": "tab:orange"}
     for method, data in agg.items():
         steps = np.array([r["steps"] for r in data["curve"]]) / 1000.0
         for ax, key, scale in ((axes[0], "success", 100.0), (axes[1], "error", 1.0)):
@@ -693,7 +702,12 @@ def markdown(report: dict[str, Any], manifest: dict[str, Any], timing: dict[str,
         + ("; SAC from scratch (`configs/train/sac.yaml`)" if "scratch" in report["methods"] else "")
         + (f"; residual SAC (`configs/train/residual_sac.yaml`: action clip(a_base + {s['alpha']} a_res, -1, 1), "
            f"base action in the observation, zero-initialised actor, {s['burn_in_steps']:,}-step critic burn-in)"
-           if set(RESIDUAL_METHODS) & set(report["methods"]) else "")
+           if set(ACTION_RESIDUAL_METHODS) & set(report["methods"]) else "")
+        + (f"; reference residual SAC (`agents.rl.residual`, target reference: the base agent acts on the "
+           f"observation with its reference tilt shifted by {s.get('reference_alpha') or REFERENCE_ALPHA} x 0.1 rad "
+           f"x a_res, a_res in [-1, 1] one number; the environment's observation; zero-initialised actor, "
+           f"{s['burn_in_steps']:,}-step critic burn-in; the reward still scores the true angle against the "
+           "unshifted reference)" if "residual_reference" in report["methods"] else "")
         + (f"; residual SAC trained on a mixture with {s.get('nominal_fraction', NOMINAL_FRACTION):.0%} nominal "
            "episodes (`agents.rl.mixture`)" if "residual_nominal" in report["methods"] else "")
         + (f"; gated residual SAC (`agents.rl.gate`, scale {s.get('gate_alpha') or s['alpha']}): the residual acts "
@@ -887,7 +901,7 @@ def study_settings(base: str = "qp", seeds: Sequence[int] = (0, 1, 2), residual_
                    train_freq: int | None = None, gradient_steps: int | None = None,
                    nominal_fraction: float = NOMINAL_FRACTION, distribution: str = "study",
                    start_eval: bool = True, gate: dict[str, Any] | None = None,
-                   gate_alpha: float | None = None) -> dict[str, Any]:
+                   gate_alpha: float | None = None, reference_alpha: float | None = None) -> dict[str, Any]:
     """The study's settings (recorded in its manifest; the command line's defaults).
 
     ``ray`` None runs the runs one after the other in this process; "local" or a cluster
@@ -902,7 +916,8 @@ def study_settings(base: str = "qp", seeds: Sequence[int] = (0, 1, 2), residual_
     zero-initialised residual reproduces bit for bit (it saves one evaluation per run).
     Without ``ray``, ``workers`` > 1 runs the runs in that many processes of this machine.
     ``gate`` is the ``residual_gated`` method's gate (:mod:`agents.rl.gate`; None: :data:`DEFAULT_GATE`),
-    ``gate_alpha`` its residual scale (None: ``alpha``).
+    ``gate_alpha`` its residual scale (None: ``alpha``); ``reference_alpha`` the ``residual_reference``
+    method's scale (None: :data:`REFERENCE_ALPHA`), in units of 0.1 rad of the base's reference.
     """
     from agents.rl.gate import make_gate
 
@@ -923,6 +938,7 @@ def study_settings(base: str = "qp", seeds: Sequence[int] = (0, 1, 2), residual_
         "residual_config": residual_config, "scratch_config": scratch_config,
         "n_envs": n_envs, "train_freq": train_freq, "gradient_steps": gradient_steps,
         "nominal_fraction": nominal_fraction, "gate": dict(gate or DEFAULT_GATE), "gate_alpha": gate_alpha,
+        "reference_alpha": reference_alpha,
     }
 
 

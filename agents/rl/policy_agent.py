@@ -6,7 +6,9 @@ beside ``X.zip``) and, from the run's ``config.yaml`` (beside the model or one f
 up), the residual settings. The agent acts deterministically: for a residual model it
 asks its base agent, appends the base action to the observation, normalises it as in
 training and returns ``clip(a_base + alpha * a_res, -1, 1)``; a gated residual
-(:mod:`agents.rl.gate`) returns the base action itself wherever its gate is closed.
+(:mod:`agents.rl.gate`) returns the base action itself wherever its gate is closed; a
+reference residual (``target="reference"``) returns the base agent's action on the
+observation with its reference shifted by ``alpha * REFERENCE_BOUND * a_res``.
 """
 
 from __future__ import annotations
@@ -23,7 +25,14 @@ from stable_baselines3.common.vec_env import VecNormalize
 
 from agents.base import Agent
 from agents.rl.gate import DegradationGate, make_gate
-from agents.rl.residual import gated_action, make_base_agent, residual_observation
+from agents.rl.residual import (
+    REFERENCE_BOUND,
+    check_target,
+    gated_action,
+    make_base_agent,
+    residual_observation,
+    shifted_reference,
+)
 from agents.rl.train import ALGOS, TrainConfig, train_config_from_dict, vecnormalize_path
 from suction_gym.config import load_yaml
 
@@ -38,6 +47,7 @@ class PolicyAgent:
         alpha: the residual scale (residual policies).
         name: shown in logs.
         gate: a residual policy's gate (:mod:`agents.rl.gate`), or None (ungated).
+        target: a residual policy's target, "action" or "reference" (:mod:`agents.rl.residual`).
 
     After each :meth:`act`, ``info`` holds, for a residual policy, the base agent's
     ``info`` (e.g. the QP agent's estimate) with ``base_action`` and ``residual_action``
@@ -47,9 +57,11 @@ class PolicyAgent:
 
     def __init__(self, model: BaseAlgorithm, vecnormalize: VecNormalize | None = None,
                  base: Agent | None = None, alpha: float = 0.2, name: str = "rl",
-                 gate: DegradationGate | None = None) -> None:
+                 gate: DegradationGate | None = None, target: str = "action") -> None:
         if gate is not None and base is None:
             raise ValueError(f"{name}: a gate gates a residual: it needs a base agent")
+        check_target(target, gate)
+        self.target = target
         self.model = model
         self.vecnormalize = vecnormalize
         self.base = base
@@ -65,7 +77,7 @@ class PolicyAgent:
 
     def reset(self, env: Any) -> None:
         """Reset the base agent (residual policies) and the gate, and check the observation size."""
-        extra = 0 if self.base is None else 6 + (1 if self.gate is not None else 0)
+        extra = 0 if self.base is None or self.target == "reference" else 6 + (1 if self.gate is not None else 0)
         size = int(np.prod(env.observation_space.shape)) + extra
         expected = int(np.prod(self.model.observation_space.shape))
         if size != expected:
@@ -89,6 +101,13 @@ class PolicyAgent:
         obs = np.asarray(obs, dtype=np.float64)
         if self.base is None:
             return np.clip(self._predict(obs), -1.0, 1.0)
+        if self.target == "reference":
+            residual = self._predict(obs)
+            shift = self.alpha * REFERENCE_BOUND * float(np.clip(residual[0], -1.0, 1.0))
+            action = np.clip(np.asarray(self.base.act(shifted_reference(obs, shift)), dtype=np.float32), -1.0, 1.0)
+            self.info = {**getattr(self.base, "info", {}), "base_action": action, "residual_action": residual,
+                         "reference_shift": shift}
+            return action
         base_action = np.clip(np.asarray(self.base.act(obs), dtype=np.float32), -1.0, 1.0)
         base_info = getattr(self.base, "info", {})
         gate = None if self.gate is None else self.gate.update(obs, base_info)
@@ -168,12 +187,15 @@ def load_policy_agent(model_path: str | Path | None, algo: str | None = None,
     vecnormalize = _load_vecnormalize(path, config)
     base = gate = None
     alpha = 0.0
+    target = "action"
     if is_residual:
         assert config is not None and config.residual is not None
         base = make_base_agent(config.residual.base, **config.residual.base_kwargs)
         alpha = config.residual.alpha
         gate = make_gate(config.residual.gate)
-    return PolicyAgent(model, vecnormalize, base=base, alpha=alpha, name=f"{agent_name}:{path}", gate=gate)
+        target = config.residual.target
+    return PolicyAgent(model, vecnormalize, base=base, alpha=alpha, name=f"{agent_name}:{path}", gate=gate,
+                       target=target)
 
 
 def make_sac(model: str | None = None) -> PolicyAgent:

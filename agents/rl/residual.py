@@ -11,6 +11,14 @@ acts on the raw observation: it knows only what it knows without the wrapper.
 With a ``gate`` (:mod:`agents.rl.gate`) the residual acts only where the base agent's own
 confidence signals open it: while closed, the executed action is the base action itself
 and the episode is the base agent's bit for bit; the observation then ends with the gate (0 or 1).
+
+With ``target="reference"`` the residual corrects the base agent's set-point instead of its
+action: one number ``a_res`` shifts the reference tilt the base agent is given by
+``alpha * REFERENCE_BOUND * a_res`` (rad) and the base agent's action on that observation is
+executed. A closed-loop base undoes an additive action correction at the next step (it
+tracks its own estimate of the tilt), so a systematic error in that estimate (a table
+higher than believed: the block ends past the target) is out of an action residual's
+reach at a small scale, and within a set-point residual's.
 """
 
 from __future__ import annotations
@@ -25,8 +33,13 @@ from numpy.typing import NDArray
 from agents.base import Agent
 from agents.registry import AGENTS, BASE_AGENTS, AgentUnavailableError, agent_factory
 from agents.rl.gate import DegradationGate, make_gate
+from suction_gym.spaces import OBS_SLICES
 
 DEFAULT_BASE = "qp"
+#: What a residual corrects: the base agent's action, or the reference tilt it is given.
+TARGETS = ("action", "reference")
+#: A reference residual's shift per unit of ``alpha * a_res``: 0.1 rad (5.7 deg), the action's rotation bound.
+REFERENCE_BOUND = 0.1
 
 
 def make_base_agent(name: str = DEFAULT_BASE, **kwargs: Any) -> Agent:
@@ -60,6 +73,22 @@ def residual_observation(obs: NDArray[np.floating], base_action: NDArray[np.floa
     return np.concatenate(parts)
 
 
+def shifted_reference(obs: NDArray[np.floating], shift: float) -> NDArray[np.float64]:
+    """The observation with its reference tilt moved by ``shift`` rad (the observation itself for a zero shift)."""
+    out = np.array(obs, dtype=np.float64)
+    if shift != 0.0:  # bit for bit the base's input when the residual is zero
+        out[OBS_SLICES["reference"]] += shift
+    return out
+
+
+def check_target(target: str, gate: Any) -> None:
+    """Raise a ValueError for an unknown target or a gated reference residual (not implemented)."""
+    if target not in TARGETS:
+        raise ValueError(f"residual target must be one of {list(TARGETS)}, got {target!r}")
+    if target == "reference" and gate is not None:
+        raise ValueError("a reference residual has no gate (the gate is for action residuals)")
+
+
 def gated_action(base_action: NDArray[np.float32], residual: NDArray[np.floating], alpha: float,
                  gate: float | None) -> NDArray[np.float32]:
     """The executed action: the base action itself where the gate is closed (0), else :func:`combine`."""
@@ -84,6 +113,8 @@ class ResidualWrapper(gym.Wrapper):
             residual a correction while leaving room to fix a wrong model.
         gate: a gate (:class:`~agents.rl.gate.DegradationGate`) or its config mapping, or
             None: the residual acts at every step.
+        target: "action" (the residual corrects the base action) or "reference" (it shifts
+            the reference the base agent is given; no gate; see the module docstring).
 
     Observation: ``Box((n + 6,))``, the environment's observation then ``a_base`` (then
     the gate, ``Box((n + 7,))``, with a gate).
@@ -92,15 +123,21 @@ class ResidualWrapper(gym.Wrapper):
     each step (with a gate, ``gate``: the one that decided this step's action), and
     ``base_action`` (for the first step) on reset.
 
+    With ``target="reference"``: observation the environment's, action ``Box(-1, 1, (1,))``,
+    the base agent asked in :meth:`step` on the shifted observation; ``info`` gains
+    ``reference_shift`` (rad) besides the three actions.
+
     With :meth:`set_base_only` the residual is ignored (the base agent acts alone):
     the burn-in uses it to collect base-policy transitions.
     """
 
     def __init__(self, env: gym.Env, base: Agent | str = DEFAULT_BASE, alpha: float = 0.2,
-                 gate: DegradationGate | dict[str, Any] | None = None) -> None:
+                 gate: DegradationGate | dict[str, Any] | None = None, target: str = "action") -> None:
         super().__init__(env)
         if not 0.0 < alpha <= 1.0:
             raise ValueError(f"alpha must be in (0, 1], got {alpha}")
+        check_target(target, gate)
+        self.target = target
         space = env.action_space
         if not (isinstance(space, spaces.Box) and np.all(space.low == -1.0) and np.all(space.high == 1.0)):
             raise ValueError(f"the residual wrapper needs a Box(-1, 1) action space, got {space}")
@@ -123,6 +160,10 @@ class ResidualWrapper(gym.Wrapper):
         self.action_space = spaces.Box(-1.0, 1.0, shape=space.shape, dtype=np.float32)
         self._base_action = np.zeros(n, dtype=np.float32)
         self._gate_value: float | None = None
+        self._obs = np.zeros(obs_space.shape, dtype=np.float64)
+        if target == "reference":
+            self.observation_space = obs_space
+            self.action_space = spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
 
     def set_base_only(self, base_only: bool) -> None:
         """Ignore the residual (True) or add it (False); see the class docstring."""
@@ -141,6 +182,9 @@ class ResidualWrapper(gym.Wrapper):
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         obs, info = self.env.reset(seed=seed, options=options)
         self.base.reset(self.env)
+        if self.target == "reference":
+            self._obs = np.asarray(obs, dtype=np.float64)
+            return obs, info
         if self.gate is not None:
             self.gate.reset(self.env)
         augmented = self._query_base(obs)
@@ -153,6 +197,8 @@ class ResidualWrapper(gym.Wrapper):
             raise ValueError(f"residual action must have shape {self.action_space.shape}, got {residual.shape}")
         if not np.all(np.isfinite(residual)):
             raise ValueError(f"residual action must be finite, got {residual.tolist()}")
+        if self.target == "reference":
+            return self._step_reference(residual)
         base_action = self._base_action.copy()
         gate = self._gate_value
         executed = base_action.copy() if self.base_only else gated_action(base_action, residual, self.alpha, gate)
@@ -165,3 +211,20 @@ class ResidualWrapper(gym.Wrapper):
         # also after the last step: the terminal observation is bootstrapped on truncation
         augmented = self._query_base(obs)
         return augmented, reward, terminated, truncated, info
+
+    def _step_reference(self, residual: NDArray[np.float32]):
+        """A reference residual's step: the base agent acts on the observation with its reference shifted."""
+        if self.base_only:
+            residual = np.zeros_like(residual)
+        shift = self.alpha * REFERENCE_BOUND * float(np.clip(residual[0], -1.0, 1.0))
+        executed = np.clip(np.asarray(self.base.act(shifted_reference(self._obs, shift)), dtype=np.float32), -1, 1)
+        if executed.shape != self.env.action_space.shape:
+            raise ValueError(f"base agent returned an action of shape {executed.shape}, "
+                             f"expected {self.env.action_space.shape}")
+        obs, reward, terminated, truncated, info = self.env.step(executed)
+        self._obs = np.asarray(obs, dtype=np.float64)
+        info["base_action"] = executed
+        info["residual_action"] = residual
+        info["action"] = executed
+        info["reference_shift"] = shift
+        return obs, reward, terminated, truncated, info

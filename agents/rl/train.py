@@ -58,7 +58,7 @@ import suction_gym  # noqa: F401  (registers the environments)
 from agents.rl.gate import make_gate
 from agents.rl.mixture import NominalMixture
 from agents.rl.policies import CriticBurnIn, zero_init_policy
-from agents.rl.residual import DEFAULT_BASE, ResidualWrapper, make_base_agent
+from agents.rl.residual import DEFAULT_BASE, ResidualWrapper, check_target, make_base_agent
 from suction_gym.config import ConfigError, from_dict, load_yaml
 
 ALGOS: dict[str, type[BaseAlgorithm]] = {"sac": SAC, "td3": TD3, "ppo": PPO}
@@ -118,6 +118,9 @@ class ResidualConfig:
         base_kwargs: keyword arguments of the base agent's constructor.
         gate: a gate on the residual from the base agent's confidence (:mod:`agents.rl.gate`:
             ``kind``, ``open_on``, ``while_reference``), or None: the residual acts at every step.
+        target: "action" (the residual corrects the base action) or "reference" (it shifts the
+            reference tilt the base agent is given by ``alpha`` x 0.1 rad; no gate): see
+            :mod:`agents.rl.residual`.
     """
 
     base: str = DEFAULT_BASE
@@ -126,6 +129,7 @@ class ResidualConfig:
     burn_in_explore: bool = False
     base_kwargs: dict[str, Any] = field(default_factory=dict)
     gate: dict[str, Any] | None = None
+    target: str = "action"
 
 
 @dataclass(frozen=True)
@@ -215,6 +219,10 @@ class TrainConfig:
                 make_gate(self.residual.gate)
             except (TypeError, ValueError) as error:
                 raise ConfigError(f"config.residual.gate: {error}") from error
+            try:
+                check_target(self.residual.target, self.residual.gate)
+            except ValueError as error:
+                raise ConfigError(f"config.residual.target: {error}") from error
         algo_cls = ALGOS[self.algo]
         _check_kwargs(self.hyperparams, _accepted_kwargs(algo_cls) - _RESERVED, "config.hyperparams",
                       f"{algo_cls.__name__}")
@@ -314,7 +322,8 @@ def make_env(config: TrainConfig, randomize: Mapping[str, Any] | None = None) ->
         env = NominalMixture(env, gym.make(config.env.id, **config.env.kwargs), config.env.nominal_fraction)
     if config.residual is not None:
         base = make_base_agent(config.residual.base, **config.residual.base_kwargs)
-        env = ResidualWrapper(env, base, alpha=config.residual.alpha, gate=make_gate(config.residual.gate))
+        env = ResidualWrapper(env, base, alpha=config.residual.alpha, gate=make_gate(config.residual.gate),
+                              target=config.residual.target)
     return env
 
 

@@ -61,6 +61,9 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--alpha", type=float, default=0.1)
     p.add_argument("--gate-alpha", type=float, default=None,
                    help="the gated residual's scale (residual_gated; default: --alpha)")
+    p.add_argument("--reference-alpha", type=float, default=None,
+                   help="the reference residual's scale (residual_reference): shifts of the base's reference of up "
+                        "to this x 0.1 rad (default 0.5)")
     p.add_argument("--gate-open-on", nargs="+", default=None, metavar="DEGRADATION",
                    help="the base's relaxations that open residual_gated's gate (default: step trust soft_cone hold)")
     p.add_argument("--burn-in-steps", type=int, default=2_000)
@@ -77,7 +80,8 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--methods", nargs="+", default=list(DEFAULT_METHODS), choices=list(METHODS),
                    help="residual_nominal: residual SAC trained on a mixture that keeps the nominal task; "
                         "residual_gated: a residual acting only where the base's confidence gate opens "
-                        "(agents.rl.gate)")
+                        "(agents.rl.gate); residual_reference: a residual shifting the reference the base agent "
+                        "is given (agents.rl.residual)")
     p.add_argument("--base-only", action="store_true",
                    help="run the base agent alone on the distribution and the nominal task (no training runs)")
     p.add_argument("--nominal-fraction", type=float, default=NOMINAL_FRACTION,
@@ -141,7 +145,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             gradient_steps=args.gradient_steps, nominal_fraction=args.nominal_fraction,
             distribution=args.distribution, start_eval=not args.no_start_eval,
             gate=None if args.gate_open_on is None else {**DEFAULT_GATE, "open_on": args.gate_open_on},
-            gate_alpha=args.gate_alpha)
+            gate_alpha=args.gate_alpha, reference_alpha=args.reference_alpha)
     except ValueError as error:
         raise UsageError(str(error)) from error
     command = " ".join(argv if argv is not None else sys.argv[1:])
