@@ -74,15 +74,20 @@ DISTRIBUTIONS: dict[str, dict[str, Any]] = {
 }
 EVAL_SEED = 700_000  # evaluation episodes: seeds EVAL_SEED + i (training envs use the run seed); --eval-seed
 NOMINAL_SEED = 800_000
-#: Share of nominal episodes in the residual_nominal method's training.
+#: Share of nominal episodes in the training of the methods on a nominal mixture.
 NOMINAL_FRACTION = 0.25
-METHODS = ("scratch", "residual", "residual_nominal", "residual_gated", "residual_reference")
+METHODS = ("scratch", "residual", "residual_nominal", "residual_gated", "residual_reference",
+           "residual_reference_nominal")
 #: The methods a study runs unless told otherwise.
 DEFAULT_METHODS = ("scratch", "residual")
 #: Residual methods: the base agent under a learned correction.
-RESIDUAL_METHODS = ("residual", "residual_nominal", "residual_gated", "residual_reference")
-#: Residual methods that correct the base agent's action (the others: ``residual_reference``, its reference).
+RESIDUAL_METHODS = ("residual", "residual_nominal", "residual_gated", "residual_reference",
+                    "residual_reference_nominal")
+#: Residual methods that correct the base agent's action (the others correct the reference it is given).
 ACTION_RESIDUAL_METHODS = ("residual", "residual_nominal", "residual_gated")
+#: The methods whose residual shifts the base agent's reference, and those trained on a nominal mixture.
+REFERENCE_METHODS = ("residual_reference", "residual_reference_nominal")
+NOMINAL_MIXTURE_METHODS = ("residual_nominal", "residual_reference_nominal")
 #: The reference residual's scale unless told otherwise: shifts of up to 0.5 x 0.1 rad (2.9 deg).
 REFERENCE_ALPHA = 0.5
 #: The residual_gated method's gate unless told otherwise (agents.rl.gate): closed until the base agent's control QP
@@ -95,6 +100,7 @@ TRAIN_CONFIGS = Path(__file__).resolve().parents[2] / "configs" / "train"
 LABELS = {"scratch": "SAC from scratch", "residual": "residual SAC",
           "residual_nominal": "residual SAC, nominal mixture", "residual_gated": "gated residual SAC",
           "residual_reference": "reference residual SAC",
+          "residual_reference_nominal": "reference residual SAC, nominal mixture",
           "base": "base agent"}
 RAW_DIR = "rl_study_raw"
 #: The raw-results format this module writes and reads.
@@ -245,14 +251,14 @@ def study_config(method: str, seed: int, settings: dict[str, Any]) -> Any:
             override["hyperparams"][key] = settings[key]
     data = merge(data, override)
     data["env"] = {"id": ENV_ID, "kwargs": {"task": "light"}, "randomize": settings.get("ranges", STUDY_RANGES)}
-    if method == "residual_nominal":  # the training mixture keeps the nominal task (agents.rl.mixture)
+    if method in NOMINAL_MIXTURE_METHODS:  # the training mixture keeps the nominal task (agents.rl.mixture)
         data["env"]["nominal_fraction"] = settings.get("nominal_fraction", NOMINAL_FRACTION)
     if residual:
         data["residual"] = {**data.get("residual", {}), "base": settings["base"],
                             "alpha": method_alpha(settings, method), "burn_in_steps": settings["burn_in_steps"]}
     if residual:  # only the gated method has a gate, whatever the residual config says
         data["residual"]["gate"] = (settings.get("gate") or DEFAULT_GATE) if method == "residual_gated" else None
-        data["residual"]["target"] = "reference" if method == "residual_reference" else "action"
+        data["residual"]["target"] = "reference" if method in REFERENCE_METHODS else "action"
     return train_config_from_dict(data, where=f"study {method}")
 
 
@@ -261,7 +267,7 @@ def method_alpha(settings: dict[str, Any], method: str) -> float:
     reference residual, else ``alpha``."""
     if method == "residual_gated" and settings.get("gate_alpha") is not None:
         return float(settings["gate_alpha"])
-    if method == "residual_reference":
+    if method in REFERENCE_METHODS:
         return float(settings.get("reference_alpha") or REFERENCE_ALPHA)
     return float(settings["alpha"])
 
@@ -602,7 +608,8 @@ def plot(agg: dict[str, Any], base: dict[str, Any], path: Path, title: str) -> N
 
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
     colors = {"scratch": "tab:red", "residual": "tab:blue", "residual_nominal": "tab:green",
-              "residual_gated": "tab:purple", "residual_reference": "tab:orange"}
+              "residual_gated": "tab:purple", "residual_reference": "tab:orange",
+              "residual_reference_nominal": "tab:brown"}
     for method, data in agg.items():
         steps = np.array([r["steps"] for r in data["curve"]]) / 1000.0
         for ax, key, scale in ((axes[0], "success", 100.0), (axes[1], "error", 1.0)):
@@ -707,7 +714,9 @@ def markdown(report: dict[str, Any], manifest: dict[str, Any], timing: dict[str,
            f"observation with its reference tilt shifted by {s.get('reference_alpha') or REFERENCE_ALPHA} x 0.1 rad "
            f"x a_res, a_res in [-1, 1] one number; the environment's observation; zero-initialised actor, "
            f"{s['burn_in_steps']:,}-step critic burn-in; the reward still scores the true angle against the "
-           "unshifted reference)" if "residual_reference" in report["methods"] else "")
+           "unshifted reference)" if set(REFERENCE_METHODS) & set(report["methods"]) else "")
+        + (f"; the reference residual trained on a mixture with {s.get('nominal_fraction', NOMINAL_FRACTION):.0%} "
+           "nominal episodes (`agents.rl.mixture`)" if "residual_reference_nominal" in report["methods"] else "")
         + (f"; residual SAC trained on a mixture with {s.get('nominal_fraction', NOMINAL_FRACTION):.0%} nominal "
            "episodes (`agents.rl.mixture`)" if "residual_nominal" in report["methods"] else "")
         + (f"; gated residual SAC (`agents.rl.gate`, scale {s.get('gate_alpha') or s['alpha']}): the residual acts "
