@@ -231,3 +231,22 @@ def test_the_committed_study_pages_regenerate_from_their_raw_results(tmp_path: P
     rl_study.render(raw_dir, tmp_path)
     for name in ("rl_study.json", "rl_study.md"):
         assert (tmp_path / name).read_bytes() == (raw_dir.parent / name).read_bytes(), f"{raw_dir.parent / name}"
+
+
+def test_a_reference_residual_micro_study_starts_as_its_base_agent(tmp_path: Path) -> None:
+    """residual_reference: target reference at its own scale, no gate (residual_reference_nominal: on a nominal
+    mixture); evaluated at step 0, its deployed agent's episodes are the base agent's exactly."""
+    settings = _micro(tmp_path / "runs", seeds=[0], distribution="table_high", reference_alpha=0.4)
+    config = rl_study.study_config("residual_reference", 0, settings)
+    assert (config.residual.target, config.residual.alpha, config.residual.gate) == ("reference", 0.4, None)
+    assert config.env.randomize["table_z_offset"] == [0.003, 0.007] and config.env.nominal_fraction == 0.0
+    mixed = rl_study.study_config("residual_reference_nominal", 0, settings)
+    assert mixed.residual.target == "reference" and mixed.env.nominal_fraction == rl_study.NOMINAL_FRACTION
+    assert rl_study.study_config("residual", 0, settings).residual.target == "action"
+    rl_study.run_study(settings, tmp_path / "o", ["residual_reference"], allow_dirty=True)
+    raw = json.loads((tmp_path / "o/rl_study_raw/residual_reference_s0.json").read_text())
+    base = json.loads((tmp_path / "o/rl_study_raw/base.json").read_text())
+    assert raw["curve"][0]["steps"] == 0 and raw["curve"][0]["episodes"] == base["episodes"]
+    assert raw["config"]["residual"]["target"] == "reference"
+    page = (tmp_path / "o/rl_study.md").read_text()
+    assert "reference residual SAC" in page and "table height 3-7 mm" in page
