@@ -21,6 +21,7 @@ import suction_gym  # noqa: F401  (registers the environments)
 from agents.qp.agent import QPAgent
 from agents.qp.config import QPAgentConfig, load_agent_config
 from agents.registry import make_agent
+from suction_gym.config import ConfigError
 
 ENV_ID = "suction_gym/BlockTilt-v0"
 QUIET = {"progress": False}
@@ -69,8 +70,10 @@ def test_the_robust_preset_moves_only_named_switches_off_the_paper() -> None:
     robust_est, paper_est = load_agent_config("qp_robust").estimator, QPAgentConfig().estimator
     assert {f for f in robust_est.__dataclass_fields__
             if getattr(robust_est, f) != getattr(paper_est, f)} == {"start_height", "pad_range", "max_rate_deg",
-                                                                   "table_lean"}
+                                                                   "table_lean", "preload_stiffness",
+                                                                   "rest_angle_deg"}
     assert paper_est.start_height == "none", "the paper's estimator believes the nominal top"
+    assert not paper_est.preload_stiffness, "the paper's agent: the calibrated cup model's stiffness"
     assert paper_est.max_rate_deg is None and paper_est.table_lean == 0.0 and paper.cone_slack_angle_deg == 0.0
     qp = load_agent_config("qp")
     assert dataclasses.replace(qp.controller, friction=None) == paper and qp.controller.friction == 1.0, \
@@ -292,3 +295,48 @@ def test_the_bounded_estimate_rate_frees_the_heavy_block_held_at_nine_degrees() 
             assert np.max(steps) <= 3.0 + 1e-9
         else:
             assert np.rad2deg(info["object_angle"]) < 10.0 and np.max(steps) > 20.0, "the estimate's limit cycle"
+
+
+# ---------------------------------------------------------------- the cup's stiffness, learnt while the block rests
+def test_the_stiffness_learnt_at_rest_follows_the_cup() -> None:
+    """Heavy block: the bending stiffness read over the flat block's steps rises with the simulated cup's.
+
+    Against the model's slope at the preload (the calibration hardly spans it) the nominal cup reads about
+    1.6: the scale corrects the model where the plans are made, not only the cup. The paper's agent and
+    the switch off keep the model's (1.0).
+    """
+    agent = make_agent("qp_robust", calibration=QUIET)
+    learnt = {}
+    for scale in (0.7, 1.4):
+        info, _ = _episode(agent, task="heavy", perturbation={"cup_stiffness_scale": scale})
+        assert info["is_success"], info["failure_reasons"]
+        learnt[scale] = agent.info["stiffness_scale"]
+    assert 1.6 < learnt[1.4] / learnt[0.7] < 2.4, learnt
+    for off in (make_agent("qp", calibration=QUIET),
+                make_agent("qp_robust", calibration=QUIET, estimator={"preload_stiffness": False})):
+        _episode(off, task="heavy", perturbation={"cup_stiffness_scale": 1.4})
+        assert off.info["stiffness_scale"] == 1.0
+
+
+@pytest.mark.parametrize("seed", [56, pytest.param(31, marks=pytest.mark.slow),
+                                  pytest.param(36, marks=pytest.mark.slow)])
+def test_the_learnt_stiffness_keeps_the_seal_of_heavy_blocks_at_lift_off(seed: int) -> None:
+    """Robust suite, heavy, seeds 56, 31, 36 (blocks 1.24-1.48x the nominal mass, cups 1.09-1.21x as stiff).
+
+    With the model's stiffness the plans at lift-off realise more wrench change than planned and the seal
+    breaks within a few steps; with the stiffness learnt on the flat block (``estimator.preload_stiffness``)
+    the block tilts to 60 deg.
+    """
+    info, agent, _ = _heavy_suite_episode(seed)
+    assert info["is_success"], (np.rad2deg(info["object_angle"]), info["failure_reasons"])
+    assert agent.info["stiffness_scale"] > 1.2
+    info, _, _ = _heavy_suite_episode(seed, estimator={"preload_stiffness": False})
+    assert info["failure"] == "seal_broken", info["failure_reasons"]
+
+
+@pytest.mark.parametrize("estimator, name", [({"stiffness_range": (1.2, 2.0)}, "stiffness_range"),
+                                             ({"stiffness_min_steps": 0}, "stiffness_min_steps"),
+                                             ({"rest_angle_deg": 0.0}, "rest_angle_deg")])
+def test_bad_rest_settings_are_refused_by_name(estimator: dict, name: str) -> None:
+    with pytest.raises(ConfigError, match=name):
+        load_agent_config("qp_robust", estimator=estimator)

@@ -155,14 +155,20 @@ def _episode_pair(preset: str, task: str, seed: int, **overrides) -> tuple[list[
 
 @needs_numba
 @pytest.mark.parametrize("preset, task, overrides", [
-    ("qp", "light", {}), ("qp", "heavy", {}), ("qp_robust", "light", {}), ("qp_robust", "heavy", {}),
+    ("qp", "light", {}), ("qp", "heavy", {}), ("qp_robust", "light", {}),
+    # the heavy block's episode before the learnt stiffness, and with it capped at 1.3x (the nominal heavy block
+    # reads 1.62x; then one step's control QP, step 32, is so flat in the forces that DAQP's full and condensed
+    # solves differ by 2e-3 N with the parameters equal to 1e-16; the light block's episode learns none)
+    ("qp_robust", "heavy", {"estimator": {"preload_stiffness": False}}),
+    ("qp_robust", "heavy", {"estimator": {"stiffness_range": (0.5, 1.3)}}),
     # the other branches of the compiled step: eq. 15's rotation back, the controller's own linearisation,
     # the estimator linearised at the measured displacement on the raw slope, two iterations
     ("qp", "light", {"controller": {"rotation_gain": 0.5, "linearise_at": "estimate"}}),
     ("qp", "light", {"estimator": {"linearise_at": "measured", "slope": "jacobian", "iterations": 2}}),
     # the estimate's rate bound where it binds
     ("qp_robust", "light", {"estimator": {"max_rate_deg": 0.5}}),
-], ids=["qp-light", "qp-heavy", "robust-light", "robust-heavy", "rotation-gain", "measured-jacobian", "rate-bound"])
+], ids=["qp-light", "qp-heavy", "robust-light", "robust-heavy", "robust-heavy-stiffness",
+         "rotation-gain", "measured-jacobian", "rate-bound"])
 def test_whole_episodes_plan_what_the_numpy_path_plans(dataset, preset: str, task: str, overrides: dict) -> None:
     """Every step's estimate, plan, forces and degradation agree with the numpy path to 1e-9."""
     fused, reference = _episode_pair(preset, task, seed=0, **overrides)

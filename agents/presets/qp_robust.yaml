@@ -29,3 +29,7 @@ estimator:
                              # allowed (a high table taken for a pad overshoots; the estimate ends short by itself)
   max_rate_deg: 3.0          # the estimate changes by at most 3 deg per step: the wrench read at a wrong estimate
                              # throws it further (a limit cycle 0 -> 76 deg, the block at rest at 9 deg)
+  preload_stiffness: true    # the cup's bending stiffness from the flat block's steps (the measured torque change against
+                             # the model's for the wrist's): eq. 14 with it; a cup stiffer than calibrated otherwise
+                             # realises more than planned and a heavy block's plans break the seal at lift-off
+  rest_angle_deg: 5.0        # ... learnt until the estimate first passes 5 deg

@@ -20,6 +20,7 @@ model, no calibration).
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Mapping
 from pathlib import Path
@@ -134,6 +135,12 @@ class SuctionCupQP(EffectorQP):
         if config.kernels != "numpy" and step_kernels.COMPILED and fused_supports(config):
             self.fused = FusedCupStep(self.estimator, self.controller, model, config)
         self.start_offset: float | None = None  # the block top's height over the believed one at the start, m
+        self._rest_angle = math.radians(config.estimator.rest_angle_deg)
+        self._resting = False  # the rest's estimate (preload_stiffness) still taken: the block not yet lifted
+        self._rest: tuple[Array, Array] | None = None  # the last reading's (X, W) on the flat block
+        self._stiffness_sums = [0.0, 0.0, 0]  # sums of predicted . measured and predicted^2, the count
+        self._held_flat = False  # the last plan was the flat block's (preload): the block held still since
+        self._rest_offset: float | None = None  # the lip's offset the rest's readings are taken at, m
 
     def reset(self, task: Task) -> None:
         self.estimator.reset(0.0)
@@ -142,15 +149,52 @@ class SuctionCupQP(EffectorQP):
             self.fused.model = self.model
             self.fused.reset()
         self.start_offset = None
+        self._resting = self.config.estimator.preload_stiffness
+        self._rest, self._stiffness_sums, self._held_flat, self._rest_offset = None, [0.0, 0.0, 0], False, None
+        self.controller.stiffness_scale = 1.0
 
     def estimate(self, wrist_position: Array, wrist_rotation: Array, reading: Array) -> Estimate:
         cfg = self.config
         if self.start_offset is None and cfg.estimator.start_height != "none":
             self._believe_start_height(wrist_position, wrist_rotation, reading)
         wrist_position = self.estimator.believed_wrist(wrist_position)  # a table believed off: seen from the nominal
+        if self._resting:
+            self._learn_at_rest(wrist_position, wrist_rotation, reading)
         if self.fused is not None:
-            return self.fused.estimate(wrist_position, wrist_rotation, reading)
-        return self.estimator.update(wrist_position, wrist_rotation, reading, self.model, cfg.backend, cfg.fallback)
+            estimate = self.fused.estimate(wrist_position, wrist_rotation, reading)
+        else:
+            estimate = self.estimator.update(wrist_position, wrist_rotation, reading, self.model, cfg.backend,
+                                             cfg.fallback)
+        if self._resting and estimate.angle >= self._rest_angle:
+            self._resting = False  # lifted: the cup's displacement no longer follows from the wrist alone
+        return estimate
+
+    def _learn_at_rest(self, wrist_position: Array, wrist_rotation: Array, reading: Array) -> None:
+        """While the block rests: the cup's stiffness over the model's (``estimator.preload_stiffness``).
+
+        Over the steps whose plan was the flat block's, the block held still, so the cup's
+        displacement change is the wrist's alone: the measured change of the bending torques
+        against the model's slope times that change gives one scale (least squares), which
+        eq. 14 uses from then on (:attr:`TiltController.stiffness_scale`).
+        """
+        cfg = self.config.estimator
+        if self._rest_offset is None:  # the lip where the start believes it (start_height), for the whole rest
+            self._rest_offset = self.estimator.contact_offset
+        X, W = self.estimator.rest_reading(wrist_position, wrist_rotation, reading, self._rest_offset)
+        if self._rest is not None and self._held_flat:
+            # the block held still since the last reading: the cup's change is the wrist's alone
+            X_last, W_last = self._rest
+            slope = self.model.jacobian(X_last) if cfg.slope == "jacobian" else self.model.stiffness(X_last)
+            predicted = (slope @ (X - X_last))[3:5]  # the bending torques: what the tilt's plans change
+            measured = (W - W_last)[3:5]
+            sums = self._stiffness_sums
+            sums[0] += float(predicted @ measured)
+            sums[1] += float(predicted @ predicted)
+            sums[2] += 1
+            if sums[2] >= cfg.stiffness_min_steps and sums[1] > 0.0:
+                low, high = cfg.stiffness_range
+                self.controller.stiffness_scale = min(max(sums[0] / sums[1], low), high)
+        self._rest = (X, W)
 
     def whole_step(self, obs: Array, tare: Array, action_scale: Array) -> tuple[Any, ...] | Estimate | None:
         """The compiled step from the observation to the action in two kernels (:mod:`agents.qp.whole_step`); or
@@ -191,6 +235,13 @@ class SuctionCupQP(EffectorQP):
             self.estimator.contact_offset = min(max(offset, -limit), limit)
 
     def plan(self, estimate: Estimate, reference: float) -> ControlPlan:
+        """The control QP's plan (compiled or numpy); while the block rests, remembers whether it held it flat."""
+        plan = self._plan(estimate, reference)
+        if self._resting:
+            self._held_flat = plan.degradation == "preload"
+        return plan
+
+    def _plan(self, estimate: Estimate, reference: float) -> ControlPlan:
         cfg = self.config
         if self.fused is not None:
             return self.fused.plan(estimate, reference)
@@ -212,6 +263,7 @@ class SuctionCupQP(EffectorQP):
             "estimated_contact_offset": estimate.state.contact_offset,
             "start_offset": self.start_offset,
             "table_offset": self.estimator.table_offset,
+            "stiffness_scale": self.controller.stiffness_scale,
             "estimated_displacement": estimate.state.X,
             "measured_displacement": estimate.measured_displacement,
             "contact_wrench": estimate.wrench,

@@ -96,6 +96,17 @@ class EstimatorConfig:
             goal by itself (about 0.6 deg): leaning towards the high table balances the two
             errors over the tolerances' interval, where the nearest table spends all the
             tolerance on one side.
+        preload_stiffness: learn the cup's effective stiffness while the block rests: over the steps whose
+            plan was the flat block's (the block held still, so the cup's displacement follows from the
+            wrist alone), the measured change of the cup's bending torques (about the lip's x and y) against
+            the cup model's for the wrist's change (least squares of one scale; the forces' normal share is
+            the pad's in series as much as the cup's); eq. 14's slope in the control QP is scaled by it
+            from then on. A cup stiffer than calibrated (or softer, or a pad in series) otherwise realises
+            a larger (smaller) wrench change than planned, and on a heavy block the plans at lift-off break
+            the seal. False: the model's stiffness, the paper's choice. Taken within ``stiffness_range``,
+            from ``stiffness_min_steps`` increments on.
+        rest_angle_deg: the rest's estimate (``preload_stiffness``) is taken until the estimate first passes
+            this tilt (deg): the block has lifted.
     """
 
     regularization: tuple[float, ...] = (1e-4, 1e-4, 1e-4, 1e-4, 1e-4, 1e-4)
@@ -113,6 +124,10 @@ class EstimatorConfig:
     pad_range: tuple[float, float] = (0.0, 0.0)
     start_resolution: float = 0.0005
     table_lean: float = 0.0
+    preload_stiffness: bool = False
+    rest_angle_deg: float = 2.0
+    stiffness_range: tuple[float, float] = (0.5, 3.0)
+    stiffness_min_steps: int = 2
 
 
 @dataclass(frozen=True)
@@ -326,6 +341,15 @@ class QPAgentConfig:
                               f"got {self.estimator.start_height!r}")
         if self.estimator.max_rate_deg is not None and not self.estimator.max_rate_deg > 0.0:
             raise ConfigError(f"estimator.max_rate_deg must be positive or null, got {self.estimator.max_rate_deg}")
+        if not self.estimator.rest_angle_deg > 0.0:
+            raise ConfigError(f"estimator.rest_angle_deg must be positive, "
+                              f"got {self.estimator.rest_angle_deg}")
+        low, high = self.estimator.stiffness_range
+        if not 0.0 < low <= 1.0 <= high:
+            raise ConfigError(f"estimator.stiffness_range must be (low, high) with 0 < low <= 1 <= high, "
+                              f"got {self.estimator.stiffness_range}")
+        if not self.estimator.stiffness_min_steps >= 1:
+            raise ConfigError(f"estimator.stiffness_min_steps must be >= 1, got {self.estimator.stiffness_min_steps}")
         if not self.estimator.start_resolution >= 0.0:
             raise ConfigError(f"estimator.start_resolution must be >= 0, got {self.estimator.start_resolution}")
         if not 0.0 <= self.estimator.table_lean <= 1.0:

@@ -212,6 +212,8 @@ class TiltController(ContactSchedule):
         self._preload_run = 0
         self._threshold = float(config.normal_force)
         self._energy_row = kinematics.potential_energy_row()
+        #: the cup's stiffness over the model's (estimator.preload_stiffness): eq. 14's slope scaled by it
+        self.stiffness_scale = 1.0
 
     def set_parameters(self, s: BlockState, W: Array, local: LocalCupModel, reference: float) -> float:
         """Write the parameters for state s, measured wrench W and the local cup model; returns the goal."""
@@ -222,7 +224,8 @@ class TiltController(ContactSchedule):
         self.qp.set(self.p_goal, goal)
         self.qp.set(self.p_edge, kin.edge_velocity_rows(s))
         self.qp.set(self.p_To, kin.object_wrench_map(s))
-        self.qp.set(self.p_KJ, local.slope @ J_X)
+        KJ = local.slope @ J_X
+        self.qp.set(self.p_KJ, KJ if self.stiffness_scale == 1.0 else self.stiffness_scale * KJ)
         if self.p_JX is not None:
             self.qp.set(self.p_JX, J_X)
             self.qp.set(self.p_trust, self._trust)

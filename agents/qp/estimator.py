@@ -172,6 +172,16 @@ class TiltEstimator:
         W = tool_wrench_to_contact(reading, s.X, kin.tool_from_rigid_end)
         return Estimate(self.angle, s, W, X_m, local, result)
 
+    def rest_reading(self, wrist_position: Array, wrist_rotation: Array, reading: Array,
+                     contact_offset: float = 0.0) -> tuple[Array, Array]:
+        """On the flat block with the lip at ``contact_offset`` (m): the cup's displacement X from the wrist pose
+        and the reading's contact wrench W there (what the rest's estimates use, ``preload_stiffness``).
+
+        A function of the rig's signals and the believed geometry alone, not of the running estimate.
+        """
+        s = self.kin.state(0.0, wrist_position, wrist_rotation, contact_offset)  # the premise: the block at rest
+        return s.X, tool_wrench_to_contact(reading, s.X, self.kin.tool_from_rigid_end)
+
     def start_offset(self, wrist_position: Array, wrist_rotation: Array, reading: Array, model) -> float:
         """How far the block's top lies above the believed one, from the wrist's pose and the F/T at the start (m).
 

@@ -455,6 +455,9 @@ class FusedCupStep:
         k.controller_parameters(final[:k.STATE_SIZE], estimate.wrench, L, slope, self.weight, goal, previous,
                                 ctl.q_dlam, self._trust, rotation, threshold, ctl.friction,
                                 ctl.qp.parameter_vector, self._ctl_at)
+        if ctl.stiffness_scale != 1.0:  # eq. 14's slope times the learnt stiffness (TiltController.set_parameters)
+            at = self._ctl_at[3]
+            ctl.qp.parameter_vector[at:at + 72] *= ctl.stiffness_scale
         if self._ctl_params:
             ctl.qp.mark_assigned(self._ctl_params)
             self._ctl_params = []
