@@ -202,6 +202,8 @@ class SuctionCupQP(EffectorQP):
         takes :meth:`estimate` and :meth:`plan` (the start's height still to believe, a degenerate problem...)."""
         if self.fused is None or (self.start_offset is None and self.config.estimator.start_height != "none"):
             return None
+        if self._resting or self.controller.stiffness_scale != 1.0:
+            return None  # the rest's readings (preload_stiffness) and the learnt eq. 14 are the per-call step's
         return self.fused.whole_step(obs, tare, action_scale)
 
     def whole_report(self, final: Array, measured: Array, solve_time: float) -> dict[str, Any]:
@@ -210,6 +212,7 @@ class SuctionCupQP(EffectorQP):
             "estimated_contact_offset": self.estimator.contact_offset,
             "start_offset": self.start_offset,
             "table_offset": self.estimator.table_offset,
+            "stiffness_scale": self.controller.stiffness_scale,
             "estimated_displacement": final[step_kernels.X_AT:step_kernels.STATE_SIZE],
             "measured_displacement": measured,
             "contact_wrench": final[step_kernels.STATE_SIZE:],
