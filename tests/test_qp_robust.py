@@ -340,3 +340,20 @@ def test_the_learnt_stiffness_keeps_the_seal_of_heavy_blocks_at_lift_off(seed: i
 def test_bad_rest_settings_are_refused_by_name(estimator: dict, name: str) -> None:
     with pytest.raises(ConfigError, match=name):
         load_agent_config("qp_robust", estimator=estimator)
+
+
+def test_the_learnt_stiffness_takes_the_per_call_step() -> None:
+    """The whole-step kernel writes eq. 14 with the model's slope: while the block rests and once a scale is
+    learnt, each step is the per-call one (whose actions the suites measured); the light block, which learns
+    none, is back on the whole step once lifted."""
+    from agents.qp import step_kernels
+
+    if not step_kernels.COMPILED:
+        pytest.skip("numba is not installed: no compiled step")
+    for task, learns in (("heavy", True), ("light", False)):
+        agent = make_agent("qp_robust", calibration=QUIET)
+        info, _ = _episode(agent, task=task)
+        assert info["is_success"]
+        fused = agent.effector_qp.fused
+        assert (agent.info["stiffness_scale"] != 1.0) == learns
+        assert (fused.whole_steps == 0) == learns, fused.whole_steps

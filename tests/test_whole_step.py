@@ -26,11 +26,16 @@ def _same(a: object, b: object) -> bool:
     return a == b or (a is None and b is None)
 
 
-def _whole_and_per_call(preset: str, task: str, seed: int, check_daqp: bool = False) -> dict:
+#: qp_robust as the whole step covers it: without the stiffness learnt at rest (estimator.preload_stiffness, which
+#: the per-call step takes: the whole step's kernel writes eq. 14 with the model's slope)
+MODEL_STIFFNESS = {"estimator": {"preload_stiffness": False}}
+
+
+def _whole_and_per_call(preset: str, task: str, seed: int, check_daqp: bool = False, **overrides) -> dict:
     """A closed loop on the whole step; its observations replayed through the per-call step (whole off)."""
     env = gym.make(ENV_ID, task=task)
-    whole = QPAgent(preset, **QUIET)
-    per_call = QPAgent(preset, **QUIET)
+    whole = QPAgent(preset, **QUIET, **overrides)
+    per_call = QPAgent(preset, **QUIET, **overrides)
     obs, _ = env.reset(seed=seed)
     whole.reset(env)
     fused = whole.effector_qp.fused
@@ -68,7 +73,8 @@ def _whole_and_per_call(preset: str, task: str, seed: int, check_daqp: bool = Fa
 def test_whole_episodes_are_the_per_call_steps_bit_for_bit(preset: str, task: str) -> None:
     """Every action and every entry of info (but the times) is the per-call step's, bit for bit; the steps
     whose first control problem is infeasible take the controller's retries and report their degradation."""
-    run = _whole_and_per_call(preset, task, seed=0, check_daqp=True)
+    run = _whole_and_per_call(preset, task, seed=0, check_daqp=True, **(MODEL_STIFFNESS if preset == "qp_robust"
+                                                                         else {}))
     steps = len(run["actions"])
     assert steps >= 40
     for step, (action, info, (want_action, want)) in enumerate(zip(run["actions"], run["infos"], run["replayed"],
@@ -154,7 +160,7 @@ def test_the_step_hands_over_to_the_per_call_step_and_back_bit_for_bit() -> None
 def test_pure_python_bodies_give_the_compiled_answers() -> None:
     """The whole step's kernels' Python bodies (numba's ``py_func``) give the compiled answers."""
     env = gym.make(ENV_ID, task="heavy")
-    agent = QPAgent("qp_robust", **QUIET)
+    agent = QPAgent("qp_robust", **QUIET, **MODEL_STIFFNESS)
     obs, _ = env.reset(seed=0)
     agent.reset(env)
     fused = agent.effector_qp.fused
