@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from agents.qp import step_kernels
+from agents.qp import step_kernels, whole_step
 from agents.qp.config import QPAgentConfig, load_agent_config
 from agents.qp.controller import ControlPlan, TiltController
 from agents.qp.cup_model import LocallyLinearCupModel
@@ -495,17 +495,18 @@ class QPAgent:
 
     def _whole_act(self, whole: tuple[Any, ...], start: float) -> NDArray[np.float32]:
         """act()'s bookkeeping and ``info`` after a whole step (:meth:`SuctionCupQP.whole_step`): as :meth:`act`'s."""
-        action, x, final, measured, goal, threshold, prepare_time, solve_time = whole
+        action, out, goal, threshold, prepare_time, solve_time = whole
         end = time.perf_counter()
         self.steps += 1
         effector_qp = self.effector_qp
         assert isinstance(effector_qp, SuctionCupQP)
+        final = out[whole_step.OUT_FINAL:whole_step.OUT_XM]
         self.info = {
             "estimated_angle": effector_qp.estimator.angle,
             "estimated_object_rotation": final[step_kernels.R_O:step_kernels.R_O + 9].reshape(3, 3),
             "estimated_object_position": final[step_kernels.P_O:step_kernels.P_O + 3],
-            "planned_forces": x[12:24],
-            "planned_velocity": x[:12],
+            "planned_forces": out[12:24],
+            "planned_velocity": out[:12],
             "goal": goal,
             "normal_threshold": threshold,
             "controller_status": "optimal",
@@ -515,7 +516,7 @@ class QPAgent:
             "failures": self.failures,
             "degradation": "none",
             "degradations": dict(self.degradations),
-            **effector_qp.whole_report(final, measured, prepare_time),
+            **effector_qp.whole_report(final, out[whole_step.OUT_XM:whole_step.OUT_XM + 6], prepare_time),
             "estimate_time": prepare_time,
             "control_time": end - start - prepare_time,
             "controller_solve_time": solve_time,

@@ -211,8 +211,9 @@ class FusedCupStep:
         its first control problem is feasible (:mod:`agents.qp.whole_step`).
 
         ``tare``: the F/T reading's tare, ``action_scale``: the task's (the agent's). Returns (the action
-        (float32), x = (v, lambda, slacks), the state at the new estimate and its wrench, the measured
-        displacement, eq. 1's goal, eq. 10's threshold, the kernel's and the solve's seconds); or, estimated but
+        (float32), the step's results (:data:`agents.qp.whole_step.OUT_SIZE`: x = (v, lambda, slacks), the state
+        at the new estimate and its wrench, the measured displacement...), eq. 1's goal, eq. 10's threshold, the
+        kernel's and the solve's seconds); or, estimated but
         the first control problem not solved (infeasible: the retries; not condensed), the estimate, for
         :meth:`plan`; or None: the per-call step takes this step from its start (nothing of this call kept).
         The first whole step of the process calls DAQP from Python and checks the kernel's call against it.
@@ -259,21 +260,17 @@ class FusedCupStep:
                     self._check_daqp_call(b, z, flag)
             end = time.perf_counter()
         if code == ws.READY:
-            scalars = f[ws.F_STEP + condensed.STEP_SCALARS:ws.F_STEP + condensed.STEP_X]
-            est.angle, est.contact_offset = float(scalars[0]), float(scalars[1])
-            x = solver.x.copy()
-            forces = x[12:24]
-            threshold = float(f[ws.F_THRESHOLD])
-            ctl.keep_plan(forces, threshold)
-            f[ws.F_PREV_FORCES:ws.F_PREV_FORCES + 12] = forces
-            f[ws.F_HAS_PREV_FORCES] = 1.0
+            out = f[ws.F_OUT:ws.F_OUT + ws.OUT_SIZE].copy()  # this step's, fresh (info keeps views of it)
+            goal, threshold, angle, offset = out[ws.OUT_GOAL:ws.OUT_OFFSET + 1].tolist()
+            est.angle, est.contact_offset = angle, offset
+            forces = out[12:24]
+            ctl.keep_plan(forces, threshold)  # the buffers have them too (finish)
             self._whole_forces = forces
             solver.condensed_solves += 1
             self.one_call_steps += 1
             self.whole_steps += 1
             self._last = None
-            return (action, x, f[ws.F_FINAL:ws.F_FINAL + k.STATE_SIZE + 6].copy(), f[ws.F_XM:ws.F_XM + 6].copy(),
-                    float(f[ws.F_GOAL]), threshold, prepared - start, end - prepared)
+            return action, out, goal, threshold, prepared - start, end - prepared
         if code in (ws.CONTROL_DEGENERATE, ws.NOT_SOLVED, ws.NOT_FINITE):  # estimated: the plan (its retries) follows
             return self._whole_estimate(f, prepared - start)
         self._hand_over_wrist()  # the per-call step takes this step from its start, from the last wrist pose

@@ -99,7 +99,15 @@ F_XLIN = F_XM + 6  # where the model is linearised (6)
 F_SLOPE = F_XLIN + 6  # the model's stiffness there (36)
 F_LG = F_SLOPE + 36  # L, G, the Hessian (3 x 36)
 F_GEOMETRY = F_LG + 108  # the task's geometry (GEOMETRY_SIZE)
-F_HEAD = F_GEOMETRY + sk.GEOMETRY_SIZE  # the packed arrays start here
+#: a whole step's results, copied out in one piece: x = (v, lambda, slacks) (26: the slacks' two 0 without soft
+#: cones), the state at the new estimate and its wrench (STATE_SIZE + 6), the measured displacement (6), eq. 1's
+#: goal, eq. 10's threshold, the new angle and contact offset
+F_OUT = F_GEOMETRY + sk.GEOMETRY_SIZE
+OUT_X, OUT_FINAL = 0, 26
+OUT_XM = OUT_FINAL + sk.STATE_SIZE + 6
+OUT_GOAL, OUT_THRESHOLD, OUT_ANGLE, OUT_OFFSET = OUT_XM + 6, OUT_XM + 7, OUT_XM + 8, OUT_XM + 9
+OUT_SIZE = OUT_XM + 10
+F_HEAD = F_OUT + OUT_SIZE  # the packed arrays start here
 
 # ------------------------------------------------------------------ the integer buffer's fixed head
 #: per query side (forward: the stiffness, inverse: the displacement): k + 1, the rows of the points, the columns
@@ -316,8 +324,9 @@ def prepare(obs: Array, floats: Array, ints: IntArray, est_vec: Array, ctl_vec: 
 @_njit(cache=True, nogil=True)
 def finish(z: Array, floats: Array, ints: IntArray, work: Array, action: Array) -> bool:
     """After DAQP's solve z of the condensed control QP: x = (v, lambda, slacks) into the condensed QP's x, its
-    objective into ``F_OBJECTIVE``, the unit action (float32) into ``action``, and this step's wrist kept for the
-    next twist. False, the wrist not kept, when the objective is not finite (the per-call step takes the step).
+    objective into ``F_OBJECTIVE``, the unit action (float32) into ``action``, this step's wrist and forces kept
+    for the next step and the step's results into ``F_OUT``. False, nothing kept, when the objective is not
+    finite (the per-call step takes the step from its plan).
     """
     x0, Z, _, _, _, _, _, P, q, x = condensed.work_views(work, ints[I_NX], ints[I_NZ], ints[I_ROWS], ints[I_MS])
     objective = condensed.control_expand(z, x0, Z, P, q, x)
@@ -327,7 +336,20 @@ def finish(z: Array, floats: Array, ints: IntArray, work: Array, action: Array) 
     sk.unit_action(x[:12], floats[F_SCALE:F_SCALE + 6], action)
     for i in range(12):
         floats[F_PREV_POS + i] = floats[F_POS + i]
+        floats[F_PREV_FORCES + i] = x[12 + i]
     floats[F_HAS_PREV] = 1.0
+    floats[F_HAS_PREV_FORCES] = 1.0
+    out = floats[F_OUT:F_OUT + OUT_SIZE]
+    out[:] = 0.0
+    for i in range(x.size):
+        out[OUT_X + i] = x[i]
+    for i in range(sk.STATE_SIZE + 6):
+        out[OUT_FINAL + i] = floats[F_FINAL + i]
+    for i in range(6):
+        out[OUT_XM + i] = floats[F_XM + i]
+    out[OUT_GOAL], out[OUT_THRESHOLD] = floats[F_GOAL], floats[F_THRESHOLD]
+    out[OUT_ANGLE] = floats[F_STEP + condensed.STEP_SCALARS]
+    out[OUT_OFFSET] = floats[F_STEP + condensed.STEP_SCALARS + 1]
     return True
 
 
