@@ -271,12 +271,15 @@ class TiltController(ContactSchedule):
         return self.solve_plan(s, goal, self._threshold, backend, fallback)
 
     def solve_plan(self, s: BlockState, goal: float, threshold: float, backend: str = "daqp",
-                   fallback: str | None = None) -> ControlPlan:
-        """:meth:`plan` once every parameter is written, eq. 1's goal and eq. 10's threshold among them."""
+                   fallback: str | None = None, first: QPResult | None = None) -> ControlPlan:
+        """:meth:`plan` once every parameter is written, eq. 1's goal and eq. 10's threshold among them.
+
+        ``first``: the problem's solve when the caller made it (certified infeasible: the retries follow).
+        """
         c = self.config
         self._threshold = threshold
         preload_run, self._preload_run = self._preload_run, 0  # preload steps in a row (see _preload)
-        result = self._solve(backend, fallback, retry=self.retries)
+        result = self._solve(backend, fallback, retry=self.retries) if first is None else first
         degradation = "none"
         if not result.ok:
             for factor in c.threshold_relaxation:

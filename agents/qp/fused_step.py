@@ -134,6 +134,8 @@ class FusedCupStep:
         self._whole_scale: Array | None = None
         self._whole_forces: Array | None = None
         self._wrist_in_buffers = False  # whether the last wrist pose is the buffers' (else _previous_wrist's)
+        #: the whole step's first control solve when DAQP certified it infeasible (for plan(): the retries follow)
+        self._first_result: QPResult | None = None
         #: None: the kernel's own DAQP call still to check against daqp.solve (the first whole step); then whether
         #: the step calls DAQP inside its kernel (else from Python)
         self._daqp_in_kernel: bool | None = None if ws.DAQP_IN_KERNEL else False
@@ -167,6 +169,7 @@ class FusedCupStep:
         self._previous_wrist = None
         self._last = None
         self._wrist_in_buffers = False
+        self._first_result = None
 
     def whole(self, on: bool) -> None:
         """Take the common step in two kernels (:mod:`agents.qp.whole_step`, the default where it applies) or,
@@ -253,7 +256,8 @@ class FusedCupStep:
             code = ws.prepare(obs, f, b.ints, est.qp.parameter_vector, ctl.qp.parameter_vector, b.work)
             prepared = time.perf_counter()
             if code == ws.READY:
-                z, _, flag, _ = daqp.solve(solver.H, solver.f, solver.A, solver.upper, solver.lower, solver.sense)
+                z, _, flag, info = daqp.solve(solver.H, solver.f, solver.A, solver.upper, solver.lower, solver.sense)
+                b.ints[ws.I_FLAG], b.ints[ws.I_ITERATIONS] = flag, info["iterations"]
                 code = ws.NOT_SOLVED if flag not in _DAQP_OK else \
                     ws.READY if ws.finish(z, f, b.ints, b.work, action) else ws.NOT_FINITE
                 if self._daqp_in_kernel is None:
@@ -272,7 +276,15 @@ class FusedCupStep:
             self._last = None
             return action, out, goal, threshold, prepared - start, end - prepared
         if code in (ws.CONTROL_DEGENERATE, ws.NOT_SOLVED, ws.NOT_FINITE):  # estimated: the plan (its retries) follows
-            return self._whole_estimate(f, prepared - start)
+            estimate = self._whole_estimate(f, prepared - start)
+            if code == ws.NOT_SOLVED and b.ints[ws.I_FLAG] == -1 and ctl.retries:
+                # DAQP certified the first problem infeasible: the plan takes the retries from there, as solve_plan
+                # would after solving it itself (condensed.CondensedControl.solve's result)
+                solver.condensed_solves += 1
+                self._first_result = QPResult(values=None, status="daqp_exitflag_-1", ok=False, backend="daqp",
+                                              solve_time=end - prepared, solver_time=end - prepared,
+                                              info={"iterations": float(b.ints[ws.I_ITERATIONS])})
+            return estimate
         self._hand_over_wrist()  # the per-call step takes this step from its start, from the last wrist pose
         return None
 
@@ -335,6 +347,7 @@ class FusedCupStep:
         est, cfg, model = self.estimator, self.estimator.config, self.model
         qp = est.qp
         backend, fallback = self.config.backend, self.config.fallback
+        self._first_result = None
         if self._wrist_in_buffers:  # the last step was a whole one
             self._hand_over_wrist()
         if self._previous_wrist is None:
@@ -439,6 +452,11 @@ class FusedCupStep:
             raise ValueError("FusedCupStep.plan takes the estimate its estimate() returned last")
         _, final, L, slope = self._last
         s = estimate.state
+        first, self._first_result = self._first_result, None
+        if first is not None:  # the whole step wrote every parameter and found the first problem infeasible
+            f = self._whole.floats
+            return ctl.solve_plan(s, float(f[ws.F_GOAL]), float(f[ws.F_THRESHOLD]), cfg.backend, cfg.fallback,
+                                  first=first)
         if ctl.config.linearise_at == "estimate":
             slope, L, _, _, _ = self._linearise(s.X)
         goal = min(max(reference - s.angle, -self._max_step), self._max_step)

@@ -124,10 +124,10 @@ I_CTL_AT = I_EST_AT + len(sk.ESTIMATOR_PARAMETERS)  # the control QP's (15, -1: 
 I_CONST, I_CONST_SIZE = I_CTL_AT + len(sk.CONTROLLER_PARAMETERS), I_CTL_AT + len(sk.CONTROLLER_PARAMETERS) + 1
 I_ROWS, I_NX, I_NZ, I_MS = I_CONST_SIZE + 1, I_CONST_SIZE + 2, I_CONST_SIZE + 3, I_CONST_SIZE + 4
 #: DAQP's data's addresses (H, f, A, upper, lower: the condensed QP's work vector; its sense, int32), the float
-#: offsets of its solution x and multipliers, DAQP's last exit flag
-I_H, I_F, I_A, I_UPPER, I_LOWER, I_SENSE, I_X, I_LAM, I_FLAG = range(I_MS + 1, I_MS + 10)
+#: offsets of its solution x and multipliers, DAQP's last exit flag and iterations
+I_H, I_F, I_A, I_UPPER, I_LOWER, I_SENSE, I_X, I_LAM, I_FLAG, I_ITERATIONS = range(I_MS + 1, I_MS + 11)
 #: DAQPProblem (80 bytes), DAQPSettings (136 bytes in 0.11.0; room for 256), DAQPResult (64 bytes), as int64 words
-I_PROBLEM, I_SETTINGS, I_RESULT = I_FLAG + 1, I_FLAG + 11, I_FLAG + 43
+I_PROBLEM, I_SETTINGS, I_RESULT = I_ITERATIONS + 1, I_ITERATIONS + 11, I_ITERATIONS + 43
 I_HEAD = I_RESULT + 8
 
 
@@ -380,6 +380,7 @@ def solve_daqp(floats: Array, ints: IntArray) -> int:
     _daqp_quadprog(result, problem, settings)
     flag = halves[2 * (I_RESULT - I_PROBLEM) + 8]  # DAQPResult.exitflag, at byte 32
     ints[I_FLAG] = flag
+    ints[I_ITERATIONS] = halves[2 * (I_RESULT - I_PROBLEM) + 9]  # DAQPResult.iter, at byte 36
     return flag
 
 
