@@ -1,33 +1,39 @@
-"""The suction cup's whole step, from the observation to the control QP's condensed data, in one compiled call.
+"""The suction cup QP agent's whole step, from the observation to the unit action, in one compiled call.
 
 :class:`agents.qp.fused_step.FusedCupStep` makes one step of a dozen kernel calls with Python
 between them (the wrist's twist, the state, the cup model's two query kernels behind their
 wrappers, the linearisation, the one-call estimation step, the control QP's parameters, its
 condensing, DAQP, the expansion, the unit action) and builds the estimate's, the plan's and
-the results' objects. numba's dispatch costs about a microsecond per argument on this
-machine and the query kernels take 15 and 17, so the calls and the objects, not the
-arithmetic, were most of ``act()`` (``docs/qp_speed.md``).
+the results' objects. numba's dispatch costs per call and per argument (the query kernels take
+15 and 17), so the calls and the objects, not the arithmetic, were most of ``act()``
+(``docs/qp_speed.md``).
 
-Here the common step, the first control solve feasible, is:
+Here the common step, the first control problem feasible, is one call, :func:`step`, on seven
+arrays (the observation, one float buffer, one integer buffer, the two QPs' parameter vectors,
+the condensed control QP's work vector, the action):
 
-* :func:`prepare`: one kernel on four arrays (the observation, one float buffer, one integer
-  buffer, the condensed control QP's work vector): the wrist's rotation, the F/T reading less
-  its tare, the table believed off, the wrist's twist, the predicted state and wrench, the cup
-  model's ``stiffness`` and ``displacement`` queries (its own kernels, called without
-  dispatch), the linearisation, the estimation step (:func:`agents.qp.condensed.estimation_step`),
-  eq. 1's goal and eq. 10's threshold, the control QP's parameters and its condensed DAQP data;
-* DAQP on the condensed control QP (``daqp.solve``, as before);
-* :func:`finish`: one kernel: the solution expanded back to ``(v, lambda)``, its objective, the
-  unit action, the wrist kept for the next step's twist.
+* :func:`prepare`: the wrist's rotation, the F/T reading less its tare, the table believed
+  off, the wrist's twist, the predicted state and wrench, the cup model's ``stiffness`` and
+  ``displacement`` queries (its own kernels, called without dispatch), the linearisation, the
+  estimation step (:func:`agents.qp.condensed.estimation_step`), eq. 1's goal and eq. 10's
+  threshold, the control QP's parameters and its condensed DAQP data;
+* :func:`solve_daqp`: DAQP's C ``daqp_quadprog`` on them, as ``daqp.solve`` calls it (linked by
+  name from the extension module Python loaded, on the structs of daqp
+  :data:`DAQP_LAYOUT_VERSION`; with another release :func:`prepare`, ``daqp.solve`` from Python
+  and :func:`finish` are three calls);
+* :func:`finish`: the solution expanded back to ``(v, lambda)``, its objective, the unit action,
+  the wrist pose and forces kept for the next step, the step's results in one piece.
 
 These are the functions the step calls, in the same order on the same numbers: the actions,
 estimates and plans are the per-call step's bit for bit (``tests/test_whole_step.py``). The
 buffers' layout is built once per cup model and QP pair by :class:`WholeStepBuffers`; the
 estimator's and the controller's state (angle, offset, believed table, last forces) are
 written into the float buffer before each call and read back after it, so they stay the
-objects' own. Anything else (a query that is not finite, a degenerate problem, an infeasible
-first solve: the controller's retries) returns a code, and the per-call step runs the step
-from its start as before, on the same state (nothing is kept of the failed attempt).
+objects' own. Anything else returns a code: a first control problem DAQP does not solve (the
+controller's retries) or a degenerate one goes on from the plan with the step's estimate
+(:meth:`agents.qp.fused_step.FusedCupStep.plan`); a query that is not finite or a degenerate
+estimation problem is taken by the per-call step from its start, on the same state (nothing of
+the attempt kept).
 """
 
 from __future__ import annotations
