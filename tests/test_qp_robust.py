@@ -342,10 +342,10 @@ def test_bad_rest_settings_are_refused_by_name(estimator: dict, name: str) -> No
         load_agent_config("qp_robust", estimator=estimator)
 
 
-def test_the_learnt_stiffness_takes_the_per_call_step() -> None:
-    """The whole-step kernel writes eq. 14 with the model's slope: while the block rests and once a scale is
-    learnt, each step is the per-call one (whose actions the suites measured); the light block, which learns
-    none, is back on the whole step once lifted."""
+def test_the_learnt_stiffness_takes_the_per_call_step_at_rest_then_the_whole_step() -> None:
+    """While the block rests each step is the per-call one (it reads the rest); once lifted the whole step
+    takes over, eq. 14 scaled by the learnt stiffness (bit for bit the per-call step's:
+    tests/test_whole_step.py); the light block learns none."""
     from agents.qp import step_kernels
 
     if not step_kernels.COMPILED:
@@ -356,4 +356,4 @@ def test_the_learnt_stiffness_takes_the_per_call_step() -> None:
         assert info["is_success"]
         fused = agent.effector_qp.fused
         assert (agent.info["stiffness_scale"] != 1.0) == learns
-        assert (fused.whole_steps == 0) == learns, fused.whole_steps
+        assert 0 < fused.whole_steps < agent.steps, fused.whole_steps

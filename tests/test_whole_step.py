@@ -68,13 +68,15 @@ def _whole_and_per_call(preset: str, task: str, seed: int, check_daqp: bool = Fa
             "daqp_checks": daqp_checks}
 
 
-@pytest.mark.parametrize("preset, task", [("qp", "light"), ("qp", "heavy"), ("qp_robust", "light"),
-                                          ("qp_robust", "heavy")])
-def test_whole_episodes_are_the_per_call_steps_bit_for_bit(preset: str, task: str) -> None:
+@pytest.mark.parametrize("preset, task, overrides", [
+    ("qp", "light", {}), ("qp", "heavy", {}), ("qp_robust", "light", MODEL_STIFFNESS),
+    ("qp_robust", "heavy", MODEL_STIFFNESS), ("qp_robust", "heavy", {})],
+    ids=["qp-light", "qp-heavy", "robust-light", "robust-heavy", "robust-heavy-learnt-stiffness"])
+def test_whole_episodes_are_the_per_call_steps_bit_for_bit(preset: str, task: str, overrides: dict) -> None:
     """Every action and every entry of info (but the times) is the per-call step's, bit for bit; the steps
-    whose first control problem is infeasible take the controller's retries and report their degradation."""
-    run = _whole_and_per_call(preset, task, seed=0, check_daqp=True, **(MODEL_STIFFNESS if preset == "qp_robust"
-                                                                         else {}))
+    whose first control problem is infeasible take the controller's retries and report their degradation;
+    with the stiffness learnt at rest (the preset's default), eq. 14 scaled by it."""
+    run = _whole_and_per_call(preset, task, seed=0, check_daqp=True, **overrides)
     steps = len(run["actions"])
     assert steps >= 40
     for step, (action, info, (want_action, want)) in enumerate(zip(run["actions"], run["infos"], run["replayed"],
@@ -91,7 +93,9 @@ def test_whole_episodes_are_the_per_call_steps_bit_for_bit(preset: str, task: st
         assert took[1:].all(), "qp's first problems are all feasible: every step but an agent's checked first one"
     else:
         assert took.sum() >= steps // 3 and degraded.sum() > 0, "qp_robust: whole steps and retried ones"
-    assert run["daqp_checks"] >= steps - 1
+    assert run["daqp_checks"] >= steps - 1 or not overrides and preset == "qp_robust"
+    if preset == "qp_robust" and not overrides:
+        assert run["infos"][-1]["stiffness_scale"] != 1.0, "the heavy block's stiffness is learnt at rest"
     assert run["fused"]._daqp_in_kernel is ws.DAQP_IN_KERNEL
 
 

@@ -202,8 +202,8 @@ class SuctionCupQP(EffectorQP):
         takes :meth:`estimate` and :meth:`plan` (the start's height still to believe, a degenerate problem...)."""
         if self.fused is None or (self.start_offset is None and self.config.estimator.start_height != "none"):
             return None
-        if self._resting or self.controller.stiffness_scale != 1.0:
-            return None  # the rest's readings (preload_stiffness) and the learnt eq. 14 are the per-call step's
+        if self._resting:
+            return None  # the rest's readings (preload_stiffness) are the per-call step's
         return self.fused.whole_step(obs, tare, action_scale)
 
     def whole_report(self, final: Array, measured: Array, solve_time: float) -> dict[str, Any]:

@@ -205,6 +205,7 @@ class FusedCupStep:
             f[ws.F_TRUST:ws.F_TRUST + 6] = self._trust
             f[ws.F_DEFAULT_PREVIOUS:ws.F_DEFAULT_PREVIOUS + 12] = self._default_previous
             f[ws.F_STEP + condensed.STEP_QV:ws.F_STEP + condensed.STEP_SCALARS] = self._est_q_v
+            f[ws.F_STIFFNESS_SCALE] = 1.0
             self._whole, self._whole_key = b, key
             self._whole_tare = self._whole_forces = self._whole_scale = None
         return self._whole
@@ -227,6 +228,7 @@ class FusedCupStep:
         est, ctl = self.estimator, self.controller
         f = b.floats
         f[ws.F_ANGLE], f[ws.F_OFFSET], f[ws.F_TABLE] = est.angle, est.contact_offset, est.table_offset
+        f[ws.F_STIFFNESS_SCALE] = ctl.stiffness_scale
         if tare is not self._whole_tare:
             f[ws.F_TARE:ws.F_TARE + 6] = tare
             self._whole_tare = tare

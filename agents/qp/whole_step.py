@@ -98,6 +98,7 @@ F_LIMIT, F_MAX_ANGLE, F_OFFSET_WEIGHT, F_MAX_RATE = 44, 45, 46, 47  # the estima
 F_WEIGHT, F_MAX_STEP, F_LATE_ANGLE, F_LATE_FORCE, F_NORMAL_FORCE, F_FRICTION = 48, 49, 50, 51, 52, 53
 F_TARE, F_READING, F_SCALE = 54, 60, 66  # the F/T tare (6), this step's reading less it (6), the action scale (6)
 F_Q_DLAM, F_TRUST, F_DEFAULT_PREVIOUS, F_ZEROS = 72, 84, 90, 102  # eq. 16's diagonal, the trust bound, ...
+F_STIFFNESS_SCALE = 105  # the cup's learnt stiffness over the model's (TiltController.stiffness_scale; 1: none)
 F_STEP = 114  # the estimation step's buffer (condensed.STEP_SIZE)
 F_FINAL = F_STEP + condensed.STEP_SIZE  # the state at the new estimate and its wrench (STATE_SIZE + 6)
 F_XM = F_FINAL + sk.STATE_SIZE + 6  # the measured displacement (6)
@@ -321,6 +322,10 @@ def prepare(obs: Array, floats: Array, ints: IntArray, est_vec: Array, ctl_vec: 
     sk.controller_parameters(final[:sk.STATE_SIZE], final[sk.STATE_SIZE:], LG[0], slope, floats[F_WEIGHT], goal,
                              previous, floats[F_Q_DLAM:F_Q_DLAM + 12], floats[F_TRUST:F_TRUST + 6],
                              floats[F_ZEROS:F_ZEROS + 3], threshold, floats[F_FRICTION], ctl_vec, ctl_at)
+    scale = floats[F_STIFFNESS_SCALE]
+    if scale != 1.0:  # eq. 14's slope times the learnt stiffness, as FusedCupStep.plan scales it
+        for i in range(ctl_at[3], ctl_at[3] + 72):
+            ctl_vec[i] *= scale
     const = floats[ints[I_CONST]:ints[I_CONST] + ints[I_CONST_SIZE]]
     if not condensed.control_condense(ctl_vec, ctl_at, const, work, ints[I_ROWS]):
         return CONTROL_DEGENERATE
