@@ -357,3 +357,19 @@ def test_the_learnt_stiffness_takes_the_per_call_step_at_rest_then_the_whole_ste
         fused = agent.effector_qp.fused
         assert (agent.info["stiffness_scale"] != 1.0) == learns
         assert 0 < fused.whole_steps < agent.steps, fused.whole_steps
+
+
+
+def test_the_heavy_block_at_five_mm_is_statically_feasible_from_a_true_friction_of_04() -> None:
+    """Statics (any controller): at finger +5 mm the heavy block can be lifted and held at every tilt to 60 deg
+    within 80 % of the seal's limits at mu 0.4 and 1.0; at mu 0.2 no cup wrench lifts it; at the robust agent's
+    own cones (0.34) the lift-off asks for a push of tens of newtons (its plans hold at 0 deg instead)."""
+    from agents.experiments.robust import least_push_to_hold
+
+    task = gym.make(ENV_ID, task="heavy", finger_offset=0.005).unwrapped.task
+    for mu in (0.4, 1.0):
+        pushes = [least_push_to_hold(task, mu, angle, reserve=0.2) for angle in (0.0, 5.0, 30.0, 60.0)]
+        assert all(p < 5.0 for p in pushes), (mu, pushes)
+    assert least_push_to_hold(task, 0.2, 0.0, reserve=0.2) == float("inf")
+    assert least_push_to_hold(task, 0.34, 0.0, reserve=0.2) > 50.0
+    assert least_push_to_hold(task, 0.34, 0.0) < least_push_to_hold(task, 0.34, 0.0, reserve=0.2)

@@ -320,11 +320,73 @@ def grid_markdown(rows: list[dict[str, Any]], agent_name: str) -> str:
     return "\n".join(lines) + "\n"
 
 
+def least_push_to_hold(task: Any, friction: float, angle_deg: float, reserve: float = 0.0) -> float:
+    """The least push (N, the cup's ``F_z`` on the block; negative: a pull) with which any cup wrench holds
+    the block tilted by ``angle_deg`` within the seal's limits less ``reserve``; ``inf`` where none does.
+
+    Statics alone, for any controller: the block rides on its pivot edge (the far edge unloaded: at 0 deg
+    that is lift-off), the table's force at each edge end within its friction cone (the controller's
+    octagon at ``friction``, inside the circular cone), the cup's wrench ``W`` balancing weight and edge
+    forces (eq. 13) within eq. 8's ring of contacts, ``A W <= (1 - reserve) b``. The ring's load is the
+    vacuum's plus the push, so a push widens every limit: the least push says what the tilt asks of the cup.
+    """
+    from scipy.optimize import linprog
+
+    from agents.qp.kinematics import BlockTiltKinematics
+    from suction_gym.mechanics.contact import octagon_directions
+
+    kin = BlockTiltKinematics(task)
+    s = kin.state(math.radians(angle_deg), task.initial_wrist_position, np.eye(3))
+    A, b = np.asarray(task.seal.A, dtype=np.float64), np.asarray(task.seal.b, dtype=np.float64)
+    rows = []
+    for end in (0, 1):  # eq. 9: d_k . (f_x, f_y) <= mu f_z
+        for d in octagon_directions():
+            row = np.zeros(12)
+            row[3 * end:3 * end + 2], row[3 * end + 2] = d, -friction
+            rows.append(row)
+    seal = np.zeros((len(b), 12))
+    seal[:, 6:12] = A
+    cost = np.zeros(12)
+    cost[8] = 1.0  # the push F_z
+    bounds: list[tuple[float | None, float | None]] = [(None, None)] * 12
+    bounds[2] = bounds[5] = (0.0, None)  # the table presses, or lets go
+    result = linprog(cost, A_ub=np.vstack([np.array(rows), seal]),
+                     b_ub=np.concatenate([np.zeros(len(rows)), (1.0 - reserve) * b]),
+                     A_eq=kin.object_wrench_map(s), b_eq=-kin.gravity_wrench(), bounds=bounds, method="highs")
+    return float(result.x[8]) if result.status == 0 else math.inf
+
+
+def feasibility_table(frictions: Sequence[float] = (0.34, 0.4, 0.6, 1.0),
+                      angles_deg: Sequence[float] = (0.0, 2.0, 5.0, 15.0, 30.0, 45.0, 60.0)) -> str:
+    """:func:`least_push_to_hold` for the heavy block at finger +5 mm and at its preset's +10 mm, as markdown:
+    within the seal's real limits and within the 80 % the agent plans with; 0.34 is ``qp_robust``'s cones
+    (told 0.4, less its 15 % margin)."""
+    lines = ["| heavy, finger | friction | seal | " + " | ".join(f"{a:.0f}°" for a in angles_deg) + " |",
+             "|---|---|---|" + "---|" * len(angles_deg)]
+    for offset in (0.005, 0.01):
+        env = gym.make(ENV_ID, task="heavy", finger_offset=offset)
+        task = env.unwrapped.task
+        env.close()
+        for mu in frictions:
+            for reserve, label in ((0.0, "limits"), (0.2, "80 %")):
+                pushes = [least_push_to_hold(task, mu, a, reserve) for a in angles_deg]
+                lines.append(f"| +{offset * 1e3:.0f} mm | {mu:.2f} | {label} | "
+                             + " | ".join(f"{p:.1f} N" for p in pushes) + " |")
+    return "\n".join(lines) + "\n"
+
+
 if __name__ == "__main__":
     import argparse
 
     parser = argparse.ArgumentParser(description="Issue 12's grids (items 1 and 3) with one agent.")
-    parser.add_argument("--out", type=Path, required=True)
+    parser.add_argument("--out", type=Path, help="where the grids' results go")
     parser.add_argument("--agent", default="qp_robust")
+    parser.add_argument("--feasibility", action="store_true",
+                        help="print instead the least push that holds the heavy block tilted within the seal (statics)")
     args = parser.parse_args()
-    print(grid_markdown(run_grids(args.out, args.agent)["cells"], args.agent))
+    if args.feasibility:
+        print(feasibility_table())
+    elif args.out is None:
+        parser.error("--out is required for the grids")
+    else:
+        print(grid_markdown(run_grids(args.out, args.agent)["cells"], args.agent))
