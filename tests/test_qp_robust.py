@@ -359,7 +359,6 @@ def test_the_learnt_stiffness_takes_the_per_call_step_at_rest_then_the_whole_ste
         assert 0 < fused.whole_steps < agent.steps, fused.whole_steps
 
 
-
 def test_the_heavy_block_at_five_mm_is_statically_feasible_from_a_true_friction_of_04() -> None:
     """Statics (any controller): at finger +5 mm the heavy block can be lifted and held at every tilt to 60 deg
     within 80 % of the seal's limits at mu 0.4 and 1.0; at mu 0.2 no cup wrench lifts it; at the robust agent's
