@@ -25,6 +25,8 @@ from suction_gym.config import ConfigError
 
 ENV_ID = "suction_gym/BlockTilt-v0"
 QUIET = {"progress": False}
+#: the agent before the stiffness learnt at rest (the arms that pin what an earlier switch buys)
+MODEL_STIFFNESS = {"estimator": {"preload_stiffness": False}}
 
 
 def _run(env: gym.Env, agent: QPAgent, seed: int) -> tuple[dict, list[float]]:
@@ -150,12 +152,15 @@ def test_the_agent_tares_with_the_free_space_reading_only() -> None:
 
 @pytest.mark.slow
 def test_the_robust_agent_tilts_under_the_rigs_bias_and_the_untared_one_does_not() -> None:
-    """At the rig's bias level and low friction the tared agent succeeds; the same agent untared fails."""
+    """At the rig's bias level and low friction the tared agent succeeds; the same agent untared fails.
+
+    (Untared, the learnt stiffness rescues this episode too: the untared arm is the agent before it.)
+    """
     kwargs = {"task": "light", "perturbation": {"ft_bias": RIG_BIAS, "friction": 0.5, "pad_thickness": 0.004}}
     info, agent = _episode(make_agent("qp_robust", calibration=QUIET), **kwargs)
     assert info["is_success"], info["failure_reasons"]
     assert agent.info["tared"] and agent.degradations["hold"] == 0
-    info, agent = _episode(make_agent("qp_robust", calibration=QUIET, tare="none"), **kwargs)
+    info, agent = _episode(make_agent("qp_robust", calibration=QUIET, tare="none", **MODEL_STIFFNESS), **kwargs)
     assert not info["is_success"] and not agent.info["tared"]
 
 
@@ -249,9 +254,13 @@ def test_the_softened_cones_free_the_heavy_block_held_at_eight_degrees() -> None
     """Robust suite, heavy, seed 26 (true mu 0.83): past 7 deg every problem within the told cones is infeasible.
 
     Without the softened cones the agent holds there for good; with them it plans the least violation and ends
-    at 60 deg without slipping (the true friction carries it).
+    at 60 deg without slipping (the true friction carries it). Both arms are the agent before the learnt
+    stiffness, which reaches 60 deg there without softened cones.
     """
-    for overrides, success in (({}, True), ({"controller": {"cone_slack_weight": None}}, False)):
+    info, agent, _ = _heavy_suite_episode(26)
+    assert info["is_success"], info["failure_reasons"]
+    for overrides, success in ((MODEL_STIFFNESS, True),
+                               ({**MODEL_STIFFNESS, "controller": {"cone_slack_weight": None}}, False)):
         info, agent, _ = _heavy_suite_episode(26, **overrides)
         assert info["is_success"] == success, (overrides, np.rad2deg(info["object_angle"]), info["failure_reasons"])
         if success:
@@ -285,9 +294,11 @@ def test_the_bounded_estimate_rate_frees_the_heavy_block_held_at_nine_degrees() 
 
     The measured wrench is expressed at the estimate, so an estimate a few degrees off reads a wrench that
     throws it further; every plan at those estimates is infeasible and the agent holds for good. With the
-    estimate's change bounded per step (``estimator.max_rate_deg``) it follows the block to 60 deg.
+    estimate's change bounded per step (``estimator.max_rate_deg``) it follows the block to 60 deg. The unbounded
+    arm is the agent before the learnt stiffness (with it the unbounded estimate reaches 60 deg there as well).
     """
-    for overrides, success in (({}, True), ({"estimator": {"max_rate_deg": None}}, False)):
+    for overrides, success in (({}, True), ({"estimator": {"max_rate_deg": None, "preload_stiffness": False}},
+                                            False)):
         info, _, estimates = _heavy_suite_episode(38, **overrides)
         assert info["is_success"] == success, (overrides, np.rad2deg(info["object_angle"]), info["failure_reasons"])
         steps = np.abs(np.diff(estimates))
