@@ -33,6 +33,33 @@ def first_actions() -> Callable[..., Any]:
     return run
 
 
+@pytest.fixture(scope="session")
+def light_episode() -> Callable[..., Any]:
+    """``light_episode(agent, seed, randomize=None)``: one whole light-block episode of ``agent``.
+
+    Returns its actions, the block's tilt after each step and the last ``info``: what the residual
+    tests compare a residual agent's episode with its base agent's by.
+    """
+    import gymnasium as gym
+    import numpy as np
+
+    def run(agent: Any, seed: int, randomize: Any = None) -> tuple[list[Any], list[float], dict[str, Any]]:
+        env = gym.make("suction_gym/BlockTilt-v0", task="light", randomize=randomize)
+        obs, _ = env.reset(seed=seed)
+        agent.reset(env)
+        actions, angles, done, info = [], [], False, {}
+        while not done:
+            action = agent.act(obs)
+            obs, _, terminated, truncated, info = env.step(action)
+            actions.append(np.asarray(action))
+            angles.append(info["object_angle"])
+            done = terminated or truncated
+        env.close()
+        return actions, angles, info
+
+    return run
+
+
 @pytest.fixture(scope="module")
 def realtime_scheduling():
     """Run this test process at SCHED_FIFO 5 for a module, as a rig's control PC runs the env.

@@ -37,33 +37,19 @@ def _pushing_model(env: gym.Env):
     return model, venv
 
 
-def _episode(agent, randomize, seed: int) -> tuple[list[np.ndarray], list[float], dict]:
-    env = gym.make(ENV_ID, task="light", randomize=randomize)
-    obs, _ = env.reset(seed=seed)
-    agent.reset(env)
-    actions, angles, done, info = [], [], False, {}
-    while not done:
-        action = agent.act(obs)
-        obs, _, terminated, truncated, info = env.step(action)
-        actions.append(np.asarray(action))
-        angles.append(info["object_angle"])
-        done = terminated or truncated
-    return actions, angles, info
-
-
 @pytest.fixture(scope="module")
-def base_nominal() -> tuple[list[np.ndarray], list[float], dict]:
-    return _episode(make_base_agent("qp_robust"), None, NOMINAL_SEED)
+def base_nominal(light_episode) -> tuple[list[np.ndarray], list[float], dict]:
+    return light_episode(make_base_agent("qp_robust"), NOMINAL_SEED)
 
 
-def test_the_gated_residual_is_its_base_agent_bit_for_bit_on_the_nominal_task(base_nominal) -> None:
+def test_the_gated_residual_is_its_base_agent_bit_for_bit_on_the_nominal_task(base_nominal, light_episode) -> None:
     base_actions, base_angles, base_info = base_nominal
     assert len(base_actions) == 80 and base_info["is_success"], "the base agent's whole nominal episode"
     wrapper = ResidualWrapper(gym.make(ENV_ID, task="light"), "qp_robust", alpha=0.5, gate=DEFAULT_GATE)
     model, venv = _pushing_model(wrapper)
     gate = make_gate(DEFAULT_GATE)
     agent = PolicyAgent(model, None, base=make_base_agent("qp_robust"), alpha=0.5, gate=gate)
-    actions, angles, info = _episode(agent, None, NOMINAL_SEED)
+    actions, angles, info = light_episode(agent, NOMINAL_SEED)
     assert gate.opened_at is None, "the nominal task never opens the gate"
     assert len(actions) == len(base_actions)
     for t, (a, b) in enumerate(zip(actions, base_actions, strict=True)):
@@ -81,7 +67,7 @@ def test_the_gated_residual_is_its_base_agent_bit_for_bit_on_the_nominal_task(ba
     assert truncated and not terminated
 
 
-def test_without_its_gate_the_same_residual_leaves_the_base_agents_episode(base_nominal) -> None:
+def test_without_its_gate_the_same_residual_leaves_the_base_agents_episode(base_nominal, light_episode) -> None:
     """The equality above is the gate's doing: forced open, the same policy changes the nominal episode."""
     base_actions, base_angles, _ = base_nominal
     wrapper = ResidualWrapper(gym.make(ENV_ID, task="light"), "qp_robust", alpha=0.5, gate=DEFAULT_GATE)
@@ -89,21 +75,21 @@ def test_without_its_gate_the_same_residual_leaves_the_base_agents_episode(base_
     gate = make_gate(DEFAULT_GATE)
     gate.update = lambda obs, info: 1.0  # the gate removed: always open
     agent = PolicyAgent(model, None, base=make_base_agent("qp_robust"), alpha=0.5, gate=gate)
-    actions, angles, _ = _episode(agent, None, NOMINAL_SEED)
+    actions, angles, _ = light_episode(agent, NOMINAL_SEED)
     assert not np.array_equal(actions[0], base_actions[0])
     assert angles[: len(base_angles)] != base_angles[: len(angles)]
 
 
-def test_the_gate_opens_where_the_base_slips_on_low_friction_and_the_residual_acts_from_there() -> None:
+def test_the_gate_opens_where_the_base_slips_on_low_friction_and_the_residual_acts_from_there(light_episode) -> None:
     ranges = DISTRIBUTIONS["low_friction"]
-    base_actions, _, base_info = _episode(make_base_agent("qp_robust"), ranges, LOW_FRICTION_SEED)
+    base_actions, _, base_info = light_episode(make_base_agent("qp_robust"), LOW_FRICTION_SEED, ranges)
     assert base_info["failure"] == "edge_slipped"
     wrapper = ResidualWrapper(gym.make(ENV_ID, task="light", randomize=ranges), "qp_robust", alpha=0.5,
                               gate=DEFAULT_GATE)
     model, _ = _pushing_model(wrapper)
     gate = make_gate(DEFAULT_GATE)
     agent = PolicyAgent(model, None, base=make_base_agent("qp_robust"), alpha=0.5, gate=gate)
-    actions, _, _ = _episode(agent, ranges, LOW_FRICTION_SEED)
+    actions, _, _ = light_episode(agent, LOW_FRICTION_SEED, ranges)
     assert gate.opened_at is not None and gate.opened_at <= 2, "opened at the start of the slip"
     for t in range(gate.opened_at):
         assert np.array_equal(actions[t], base_actions[t]), f"step {t}: before the gate opened, the base's"

@@ -36,33 +36,19 @@ def _model(env: gym.Env, bias: float | None):
     return model
 
 
-def _episode(agent, seed: int) -> tuple[list[np.ndarray], list[float], dict]:
-    env = gym.make(ENV_ID, task="light")
-    obs, _ = env.reset(seed=seed)
-    agent.reset(env)
-    actions, angles, done, info = [], [], False, {}
-    while not done:
-        action = agent.act(obs)
-        obs, _, terminated, truncated, info = env.step(action)
-        actions.append(np.asarray(action))
-        angles.append(info["object_angle"])
-        done = terminated or truncated
-    return actions, angles, info
-
-
 @pytest.fixture(scope="module")
-def base_nominal() -> tuple[list[np.ndarray], list[float], dict]:
-    return _episode(make_base_agent("qp_robust"), NOMINAL_SEED)
+def base_nominal(light_episode) -> tuple[list[np.ndarray], list[float], dict]:
+    return light_episode(make_base_agent("qp_robust"), NOMINAL_SEED)
 
 
-def test_the_zero_reference_residual_is_its_base_agent_bit_for_bit(base_nominal) -> None:
+def test_the_zero_reference_residual_is_its_base_agent_bit_for_bit(base_nominal, light_episode) -> None:
     base_actions, base_angles, base_info = base_nominal
     assert len(base_actions) == 80 and base_info["is_success"]
     wrapper = ResidualWrapper(gym.make(ENV_ID, task="light"), "qp_robust", alpha=ALPHA, target="reference")
     assert wrapper.action_space.shape == (1,) and wrapper.observation_space.shape == (15,)
     agent = PolicyAgent(_model(wrapper, None), None, base=make_base_agent("qp_robust"), alpha=ALPHA,
                         target="reference")
-    actions, angles, info = _episode(agent, NOMINAL_SEED)
+    actions, angles, info = light_episode(agent, NOMINAL_SEED)
     assert len(actions) == len(base_actions)
     for t, (a, b) in enumerate(zip(actions, base_actions, strict=True)):
         assert a.dtype == b.dtype and np.array_equal(a, b), f"step {t}: {a} != {b}"
@@ -77,14 +63,14 @@ def test_the_zero_reference_residual_is_its_base_agent_bit_for_bit(base_nominal)
     assert truncated and not terminated
 
 
-def test_a_constant_reference_residual_moves_where_the_block_ends(base_nominal) -> None:
+def test_a_constant_reference_residual_moves_where_the_block_ends(base_nominal, light_episode) -> None:
     """The base tracks the shifted reference: -0.8 x 0.5 x 0.1 rad (-2.3 deg) ends the tilt lower by about that."""
     _, base_angles, _ = base_nominal
     shift = ALPHA * REFERENCE_BOUND * float(np.tanh(-1.1))
     wrapper = ResidualWrapper(gym.make(ENV_ID, task="light"), "qp_robust", alpha=ALPHA, target="reference")
     agent = PolicyAgent(_model(wrapper, -1.1), None, base=make_base_agent("qp_robust"), alpha=ALPHA,
                         target="reference")
-    _, angles, info = _episode(agent, NOMINAL_SEED)
+    _, angles, info = light_episode(agent, NOMINAL_SEED)
     assert agent.info["reference_shift"] == pytest.approx(shift, rel=1e-6)
     moved = angles[-1] - base_angles[-1]
     assert shift * 1.3 < moved < shift * 0.7, f"the final tilt moved by {np.degrees(moved):.2f} deg"

@@ -31,6 +31,17 @@ def _same(a: object, b: object) -> bool:
 MODEL_STIFFNESS = {"estimator": {"preload_stiffness": False}}
 
 
+def _light_start_with_a_per_call_reference() -> tuple[gym.Env, np.ndarray, QPAgent, QPAgent]:
+    """The light block's start (seed 0) and two ``qp`` agents reset on it: the default and one on the per-call step."""
+    env = gym.make(ENV_ID, task="light")
+    agent, reference = QPAgent("qp", **QUIET), QPAgent("qp", **QUIET)
+    obs, _ = env.reset(seed=0)
+    agent.reset(env)
+    reference.reset(env)
+    reference.effector_qp.fused.whole(False)
+    return env, obs, agent, reference
+
+
 def _whole_and_per_call(preset: str, task: str, seed: int, check_daqp: bool = False, **overrides) -> dict:
     """A closed loop on the whole step; its observations replayed through the per-call step (whole off)."""
     env = gym.make(ENV_ID, task=task)
@@ -105,12 +116,7 @@ def test_the_kernel_calls_daqp_only_where_its_layout_is_known(recwarn: pytest.Wa
     from importlib.metadata import version
 
     assert ws.DAQP_IN_KERNEL == (version("daqp") == ws.DAQP_LAYOUT_VERSION)
-    env = gym.make(ENV_ID, task="light")
-    agent, reference = QPAgent("qp", **QUIET), QPAgent("qp", **QUIET)
-    obs, _ = env.reset(seed=0)
-    agent.reset(env)
-    reference.reset(env)
-    reference.effector_qp.fused.whole(False)
+    env, obs, agent, reference = _light_start_with_a_per_call_reference()
     fused = agent.effector_qp.fused
     for step in range(12):
         if step == 4 and ws.DAQP_IN_KERNEL:  # a call that disagrees (a wrong z): warned, then DAQP from Python
@@ -131,12 +137,7 @@ def test_the_step_hands_over_to_the_per_call_step_and_back_bit_for_bit() -> None
     """Steps taken by the per-call step amid whole ones (the wrist pose and the forces handed over both ways)
     give the per-call step's actions; a step the kernel refuses (a reading that is not finite) changes nothing
     and hands the last wrist pose to the per-call step."""
-    env = gym.make(ENV_ID, task="light")
-    agent, reference = QPAgent("qp", **QUIET), QPAgent("qp", **QUIET)
-    obs, _ = env.reset(seed=0)
-    agent.reset(env)
-    reference.reset(env)
-    reference.effector_qp.fused.whole(False)
+    env, obs, agent, reference = _light_start_with_a_per_call_reference()
     fused = agent.effector_qp.fused
     for step in range(14):
         fused.whole(step not in (4, 5, 9))
