@@ -63,9 +63,10 @@ def test_the_robust_preset_moves_only_named_switches_off_the_paper() -> None:
     assert changed == {"friction", "friction_margin", "normal_force", "late_normal_force", "threshold_relaxation",
                        "step_fractions", "preload_weight", "displacement_step", "preload_displacement_step",
                        "max_goal_step_deg", "displacement_step_relaxation", "cone_slack_weight",
-                       "cone_slack_angle_deg"}
+                       "cone_slack_angle_deg", "drop_unliftable_margin"}
     assert paper.threshold_relaxation == () and paper.step_fractions == () and paper.preload_weight is None
     assert paper.cone_slack_weight is None and paper.friction_margin == 0.0, "the paper's choices are the defaults"
+    assert not paper.drop_unliftable_margin
     assert paper.displacement_step is None and paper.displacement_step_relaxation == ()
     assert paper.max_goal_step_deg == 1.0, "the paper's reference: 1 deg per step"
     assert QPAgentConfig().tare == "none" and load_agent_config("qp_robust").tare == "free_space"
@@ -269,23 +270,59 @@ def test_the_softened_cones_free_the_heavy_block_held_at_eight_degrees() -> None
             assert np.rad2deg(info["object_angle"]) < 10.0 and agent.degradations["hold"] > 50
 
 
-# ---------------------------------------------------------------- the seal first: a hold rather than a break
-@pytest.mark.parametrize("friction", [0.4, 1.0])
-def test_the_heavy_block_at_five_mm_holds_rather_than_breaking_the_seal(friction: float) -> None:
-    """Heavy block, finger at +5 mm (near the feasibility limit): the flat block's QP never unloads the far edge.
-
-    The estimate drifts past 1 deg while the block is flat; the softened cones (past ``cone_slack_angle_deg``
-    only) would plan the large wrench change that breaks the seal. The robust agent holds instead, sealed
-    (the safe failure); with the softened cones allowed at any tilt it breaks the seal.
-    """
+# ---------------------------------------------------------------- a block not liftable within the margin
+@pytest.mark.parametrize("friction", [0.4, pytest.param(1.0, marks=pytest.mark.slow)])
+def test_the_heavy_block_at_five_mm_tilts_at_the_told_friction_and_is_held_flat_within_the_margin(
+        friction: float) -> None:
+    """Heavy block, finger +5 mm: within the margin's cones (0.85 x 0.4) its lift-off asks for 86 N of push,
+    beyond the cup's calibration data, so the plans hold it flat for good (sealed: the safe failure). The robust
+    agent sees that from the statics at the start and plans at the told 0.4 itself: it tilts to the target at
+    a true friction of 0.4 (the told one) and 1.0, the edge hardly slipping. Softened cones on the flat block
+    (``cone_slack_angle_deg`` 0) instead ask for the wrench change that breaks the seal."""
     kwargs = {"task": "heavy", "finger_offset": 0.005, "perturbation": {"friction": friction}}
     info, agent = _episode(make_agent("qp_robust", calibration=QUIET), **kwargs)
-    assert info["failure"] != "seal_broken" and info["sealed"] and not info["seal_broken"], info["failure_reasons"]
-    assert agent.degradations["soft_cone"] == 0
+    assert info["is_success"], (np.rad2deg(info["object_angle"]), info["failure_reasons"])
+    assert info["max_edge_slip"] < 1e-3 and agent.degradations["cone_margin"] == 1
+    assert agent.info["friction"] == pytest.approx(0.4), "the cones at the told friction, not below, not above"
+    within_margin = {"controller": {"drop_unliftable_margin": False}}
+    info, agent = _episode(make_agent("qp_robust", calibration=QUIET, **within_margin), **kwargs)
+    assert not info["is_success"] and np.rad2deg(abs(info["object_angle"])) < 1.0, "held flat"
+    assert info["sealed"] and not info["seal_broken"] and agent.degradations["hold"] > 40
+    assert agent.degradations["cone_margin"] == 0 and agent.info["friction"] == pytest.approx(0.34)
     if friction == 0.4:
-        info, _ = _episode(make_agent("qp_robust", calibration=QUIET, controller={"cone_slack_angle_deg": 0.0}),
-                           **kwargs)
+        soft = {"controller": {"drop_unliftable_margin": False, "cone_slack_angle_deg": 0.0}}
+        info, _ = _episode(make_agent("qp_robust", calibration=QUIET, **soft), **kwargs)
         assert info["failure"] == "seal_broken", "the softened cones on the flat block break the seal"
+
+
+def test_the_margin_goes_only_where_the_block_cannot_be_lifted_within_it() -> None:
+    """The start's decision is the believed task's statics against the cup's data: the heavy block at +5 mm
+    drops the margin, at its preset's +10 mm (7.8 N of push within the margin) and the light block keep it;
+    the paper's agent never decides (its margin is 0); the decision is counted once per episode."""
+    from agents.qp.statics import least_push_to_hold
+
+    dropped = {}
+    for task, offset in (("heavy", 0.005), ("heavy", 0.01), ("light", 0.0)):
+        env = gym.make(ENV_ID, task=task, finger_offset=offset)
+        agent = make_agent("qp_robust", calibration=QUIET)
+        env.reset(seed=0)
+        agent.reset(env)
+        dropped[task, offset] = agent.degradations["cone_margin"]
+        qp = agent.effector_qp
+        lift = least_push_to_hold(env.unwrapped.task, 0.34, 0.0, reserve=0.2)
+        assert dropped[task, offset] == int(lift > qp.model.max_push), (task, offset, lift, qp.model.max_push)
+        assert qp.controller.friction == pytest.approx(0.4 if dropped[task, offset] else 0.34)
+        env.reset(seed=1)
+        agent.reset(env)
+        assert agent.degradations["cone_margin"] == dropped[task, offset], "decided again at every episode's start"
+        env.close()
+    assert dropped == {("heavy", 0.005): 1, ("heavy", 0.01): 0, ("light", 0.0): 0}
+    env = gym.make(ENV_ID, task="heavy", finger_offset=0.005)
+    paper = make_agent("qp", calibration=QUIET, controller={"drop_unliftable_margin": True})
+    env.reset(seed=0)
+    paper.reset(env)
+    assert paper.degradations["cone_margin"] == 0, "no margin to drop"
+    env.close()
 
 
 @pytest.mark.slow
@@ -373,8 +410,8 @@ def test_the_learnt_stiffness_takes_the_per_call_step_at_rest_then_the_whole_ste
 def test_the_heavy_block_at_five_mm_is_statically_feasible_from_a_true_friction_of_04() -> None:
     """Statics (any controller): at finger +5 mm the heavy block can be lifted and held at every tilt to 60 deg
     within 80 % of the seal's limits at mu 0.4 and 1.0; at mu 0.2 no cup wrench lifts it; at the robust agent's
-    own cones (0.34) the lift-off asks for a push of tens of newtons (its plans hold at 0 deg instead)."""
-    from agents.experiments.robust import least_push_to_hold
+    own cones (0.34) the lift-off asks for a push of tens of newtons (held flat, unless the margin is dropped)."""
+    from agents.qp.statics import least_push_to_hold
 
     task = gym.make(ENV_ID, task="heavy", finger_offset=0.005).unwrapped.task
     for mu in (0.4, 1.0):

@@ -24,6 +24,7 @@ import gymnasium as gym
 import numpy as np
 
 import suction_gym  # noqa: F401  (registers the environments)
+from agents.qp.statics import least_push_to_hold
 from agents.registry import make_agent
 from suction_gym.cli import progress_bar
 from suction_gym.evaluation import markdown_table, run_episode, run_episodes, strip_traces, summarise_episodes
@@ -318,42 +319,6 @@ def grid_markdown(rows: list[dict[str, Any]], agent_name: str) -> str:
         lines.append(f"| {r['task']} | {r.get('target_angle_deg', 60.0):.0f} | {r.get('perturbation', {})} | "
                      f"{_cell_text(r)} |")
     return "\n".join(lines) + "\n"
-
-
-def least_push_to_hold(task: Any, friction: float, angle_deg: float, reserve: float = 0.0) -> float:
-    """The least push (N, the cup's ``F_z`` on the block; negative: a pull) with which any cup wrench holds
-    the block tilted by ``angle_deg`` within the seal's limits less ``reserve``; ``inf`` where none does.
-
-    Statics alone, for any controller: the block rides on its pivot edge (the far edge unloaded: at 0 deg
-    that is lift-off), the table's force at each edge end within its friction cone (the controller's
-    octagon at ``friction``, inside the circular cone), the cup's wrench ``W`` balancing weight and edge
-    forces (eq. 13) within eq. 8's ring of contacts, ``A W <= (1 - reserve) b``. The ring's load is the
-    vacuum's plus the push, so a push widens every limit: the least push says what the tilt asks of the cup.
-    """
-    from scipy.optimize import linprog
-
-    from agents.qp.kinematics import BlockTiltKinematics
-    from suction_gym.mechanics.contact import octagon_directions
-
-    kin = BlockTiltKinematics(task)
-    s = kin.state(math.radians(angle_deg), task.initial_wrist_position, np.eye(3))
-    A, b = np.asarray(task.seal.A, dtype=np.float64), np.asarray(task.seal.b, dtype=np.float64)
-    rows = []
-    for end in (0, 1):  # eq. 9: d_k . (f_x, f_y) <= mu f_z
-        for d in octagon_directions():
-            row = np.zeros(12)
-            row[3 * end:3 * end + 2], row[3 * end + 2] = d, -friction
-            rows.append(row)
-    seal = np.zeros((len(b), 12))
-    seal[:, 6:12] = A
-    cost = np.zeros(12)
-    cost[8] = 1.0  # the push F_z
-    bounds: list[tuple[float | None, float | None]] = [(None, None)] * 12
-    bounds[2] = bounds[5] = (0.0, None)  # the table presses, or lets go
-    result = linprog(cost, A_ub=np.vstack([np.array(rows), seal]),
-                     b_ub=np.concatenate([np.zeros(len(rows)), (1.0 - reserve) * b]),
-                     A_eq=kin.object_wrench_map(s), b_eq=-kin.gravity_wrench(), bounds=bounds, method="highs")
-    return float(result.x[8]) if result.status == 0 else math.inf
 
 
 def feasibility_table(frictions: Sequence[float] = (0.34, 0.4, 0.6, 1.0),

@@ -21,6 +21,9 @@ controller:
                              # rather than hold for good where the true friction carries more than the told
   cone_slack_angle_deg: 3.0  # ... once the block is tilted: on a flat block (the estimate drifts a degree while the
                              # cup pulls) they ask for the wrench change that breaks the seal (heavy, finger +5 mm)
+  drop_unliftable_margin: true  # a block that cannot be lifted within 0.85 x 0.4 and 80 % of the seal with a push the
+                             # cup's data reach (the heavy block, cup 5 mm off its centre: 86 N) but can at 0.4 (4 N):
+                             # the cones at the told 0.4 itself for the episode, not held flat for good
 estimator:
   start_height: table        # where the wrist stopped at the preload, against the believed top, says how high the
                              # block's top is: the table's share (the rest a pad) believed from the first observation

@@ -40,6 +40,7 @@ from agents.qp.fused_step import supports as fused_supports
 from agents.qp.kinematics import BlockTiltKinematics
 from agents.qp.local_model import linearise
 from agents.qp.point_finger import PointFingerQP
+from agents.qp.statics import liftable
 from suction_gym.calibration import calibration_for_task
 from suction_gym.calibration.dataset import CalibrationDataset, load_calibration
 from suction_gym.config import ConfigError
@@ -50,9 +51,10 @@ from suction_gym.tasks import Task, available_tasks
 Array = NDArray[np.float64]
 #: What the agent does when the tilt's control QP is infeasible, counted per episode in ``info["degradations"]``:
 #: the flat block's QP, a relaxed normal-force threshold, a shorter tilt step, a widened displacement bound,
-#: softened edge cones, the hold
+#: softened edge cones, the hold; and once per episode, at its start, the cones at the told friction without
+#: the margin (``controller.drop_unliftable_margin``)
 #: (see :meth:`agents.qp.controller.TiltController.plan`).
-DEGRADATIONS = ("preload", "threshold", "step", "trust", "soft_cone", "hold")
+DEGRADATIONS = ("preload", "threshold", "step", "trust", "soft_cone", "hold", "cone_margin")
 #: What ``calibration=`` accepts: a data set, a data-set file (``.npz``, or the real rig's JSON layout), or
 #: overrides of the config's ``calibration``.
 CalibrationSource = CalibrationDataset | str | Path | Mapping[str, Any] | None
@@ -126,6 +128,10 @@ class SuctionCupQP(EffectorQP):
         self.model = model
         self.estimator = TiltEstimator(kinematics, config.estimator)
         self.controller = TiltController(kinematics, task, config.controller)
+        #: the cones at the told friction, no margin: the block is not liftable within it (drop_unliftable_margin)
+        self.margin_dropped = False
+        self._margin_friction = self.controller.friction  # eq. 9's coefficient with the margin
+        self._margin_key: tuple[int, int] | None = None  # (model, task) the margin was decided for
         #: the step on the compiled kernels (agents.qp.fused_step), or None: the numpy path
         self.fused: FusedCupStep | None = None
         if config.kernels == "compiled" and not step_kernels.COMPILED:
@@ -142,7 +148,23 @@ class SuctionCupQP(EffectorQP):
         self._held_flat = False  # the last plan was the flat block's (preload): the block held still since
         self._rest_offset: float | None = None  # the lip's offset the rest's readings are taken at, m
 
+    def _unliftable_within_margin(self, task: Task) -> bool:
+        """Whether the believed block lifts off within the seal's planning limits only with a push beyond the
+        cup's calibration data at the margin's cones, but within it at the told friction's."""
+        ctl = self.controller
+        if self._margin_friction >= ctl.told_friction:
+            return False
+        reserve = self.config.controller.seal_margin
+        max_push = self.model.max_push
+        within_margin = liftable(task, self._margin_friction, reserve, max_push)
+        return not within_margin and liftable(task, ctl.told_friction, reserve, max_push)
+
     def reset(self, task: Task) -> None:
+        if self.config.controller.drop_unliftable_margin and self._margin_key != (id(self.model), id(task)):
+            self._margin_key = (id(self.model), id(task))
+            self.margin_dropped = self._unliftable_within_margin(task)
+        ctl = self.controller
+        ctl.friction = ctl.told_friction if self.margin_dropped else self._margin_friction
         self.estimator.reset(0.0)
         self.controller.reset(quat_to_matrix(task.initial_wrist_quat))
         if self.fused is not None:
@@ -386,6 +408,7 @@ class QPAgent:
         elif isinstance(self.effector_qp, SuctionCupQP):
             self.effector_qp.model = self.model
         self.effector_qp.reset(task)
+        self.degradations = self._episode_degradations()
         # the compiled step's plumbing: the wrist's rotation and the unit action by kernels (as numpy's)
         self._compiled_step = getattr(self.effector_qp, "fused", None) is not None
         self._action_scale = np.asarray(task.action_scale, dtype=np.float64)
@@ -414,8 +437,14 @@ class QPAgent:
             self.act(obs)
         self.effector_qp.reset(task)
         self.failures, self.steps, self.info, self._tare = 0, 0, {}, tare
-        self.degradations = dict.fromkeys(DEGRADATIONS, 0)
+        self.degradations = self._episode_degradations()
         _KERNELS_WARM = True
+
+    def _episode_degradations(self) -> dict[str, int]:
+        """The episode's counts at its start: none, but ``cone_margin`` 1 when its cones go without the margin."""
+        counts = dict.fromkeys(DEGRADATIONS, 0)
+        counts["cone_margin"] = int(getattr(self.effector_qp, "margin_dropped", False))
+        return counts
 
     def _load_model(self, task: Task) -> None:
         """The cup model from the given calibration data, or the config's (once per data set)."""

@@ -193,6 +193,15 @@ class ControlQPConfig:
             ``step_fractions``, tried again (counted as ``trust``): a bound that only
             forbids the move back within the forces' limits must not hold the agent in
             place for good.
+        drop_unliftable_margin: at the episode's start, the least push that lifts the believed
+            block off its far edge within the margin's cones and the seal's planning limits
+            (eq. 8 less ``seal_margin``; statics alone, :func:`agents.qp.statics.least_push_to_hold`)
+            is compared with the largest push in the cup's calibration data: when the lift asks for
+            more (a push the cup model has never seen) but the told friction's cones do not, the
+            cones are at the told friction itself for the episode, ``friction_margin`` dropped
+            (counted once as ``cone_margin``; ``info["friction"]`` says so every step). The heavy
+            block with the cup 5 mm off its centre needs 86 N of push at 0.85 x 0.4, 4 N at 0.4:
+            within the margin it is held flat for good. False: the paper's choice (its margin is 0).
         normal_force / late_normal_force: the pivot-edge normal-force threshold per
             end (eq. 10), N, before and after ``late_angle_deg`` of tilt.
         seal_margin: share of the seal's limits kept in reserve (eq. 8: A W <= (1 - m) b).
@@ -234,6 +243,7 @@ class ControlQPConfig:
     preload_step_growth: float = 1.5
     preload_friction_margin: float | None = None
     displacement_step_relaxation: tuple[float, ...] = ()
+    drop_unliftable_margin: bool = False
     normal_force: float = 4.0
     late_normal_force: float = 1.5
     late_angle_deg: float = 40.0

@@ -320,6 +320,8 @@ class LocallyLinearCupModel:
         self.inverse, self.eig_floor, self.stiffness_mode = inverse, float(eig_floor), stiffness_mode
         self.newton_steps, self.newton_damping = int(newton_steps), float(newton_damping)
         self.n_samples = X.shape[0]
+        #: the largest push in the data (the wrench's F_z, N): beyond it the model extrapolates
+        self.max_push = float(np.max(W[:, 2]))
         self.x_scale = _resolve_scale(x_scale, X, CHARACTERISTIC_X, "x_scale")
         self.w_scale = _resolve_scale(w_scale, W, CHARACTERISTIC_W, "w_scale")
         sx, sw = self.x_scale, self.w_scale
