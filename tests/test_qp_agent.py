@@ -305,7 +305,8 @@ def test_shorter_steps_then_the_hold_are_counted(dataset) -> None:
                     **QUIET)
     infos = _steps(agent, env, 2)
     assert all(i["hold"] and i["degradation"] == "hold" for i in infos)
-    assert agent.degradations == {"preload": 0, "threshold": 0, "step": 0, "trust": 0, "soft_cone": 0, "hold": 2}
+    assert agent.degradations == {"preload": 0, "threshold": 0, "step": 0, "trust": 0, "soft_cone": 0, "hold": 2,
+                                 "cone_margin": 0}
     assert infos[-1]["goal"] == 0.0 and infos[-1]["normal_threshold"] == pytest.approx(100.0), \
         "the hold reports the last problem tried"
     env.close()
