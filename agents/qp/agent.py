@@ -131,7 +131,7 @@ class SuctionCupQP(EffectorQP):
         #: the cones at the told friction, no margin: the block is not liftable within it (drop_unliftable_margin)
         self.margin_dropped = False
         self._margin_friction = self.controller.friction  # eq. 9's coefficient with the margin
-        self._margin_key: tuple[int, int] | None = None  # (model, task) the margin was decided for
+        self._margin_key: tuple[Any, ...] | None = None  # what the margin was decided on: the cup's data, the task
         #: the step on the compiled kernels (agents.qp.fused_step), or None: the numpy path
         self.fused: FusedCupStep | None = None
         if config.kernels == "compiled" and not step_kernels.COMPILED:
@@ -160,8 +160,9 @@ class SuctionCupQP(EffectorQP):
         return not within_margin and liftable(task, ctl.told_friction, reserve, max_push)
 
     def reset(self, task: Task) -> None:
-        if self.config.controller.drop_unliftable_margin and self._margin_key != (id(self.model), id(task)):
-            self._margin_key = (id(self.model), id(task))
+        key = (self.model.max_push, id(task), task.name, task.finger_offset)
+        if self.config.controller.drop_unliftable_margin and self._margin_key != key:
+            self._margin_key = key
             self.margin_dropped = self._unliftable_within_margin(task)
         ctl = self.controller
         ctl.friction = ctl.told_friction if self.margin_dropped else self._margin_friction
