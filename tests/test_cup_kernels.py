@@ -120,3 +120,57 @@ def test_pure_python_bodies_match_the_compiled_kernels() -> None:
     # the fit is the Cholesky solution of the regularised system
     system = outputs["compiled"][4] + reg
     np.testing.assert_allclose(outputs["compiled"][6], np.linalg.solve(system[:, :7], system[:, 7:]), rtol=1e-9)
+
+
+def _scan_before(points_t: np.ndarray, nodes: np.ndarray, boxes: np.ndarray, index: np.ndarray, q: np.ndarray,
+                 k: int) -> tuple[np.ndarray, np.ndarray]:
+    """knn_scan as it was until session 7 (the kept list first, then its histogram), in numpy around the compiled
+    quickselect: the reference the faster scan must equal bit for bit (the neighbours and their order)."""
+    node = 0
+    while nodes[node, 2] >= 0:
+        children = nodes[node, 2:4]
+        gaps = [np.maximum(np.maximum(boxes[c, :6] - q, q - boxes[c, 6:]), 0.0) for c in children]
+        sums = []
+        for gap in gaps:  # the same sums in the same order as the kernel
+            total = 0.0
+            for g in gap:
+                if g > 0.0:
+                    total += g * g
+            sums.append(total)
+        child = children[0] if sums[0] <= sums[1] else children[1]
+        if nodes[child, 1] - nodes[child, 0] < 2 * k:
+            break
+        node = child
+    d2 = np.zeros(points_t.shape[1])
+    for j in range(6):
+        diff = points_t[j] - q[j]
+        d2 += diff * diff
+    start, end = nodes[node, 0], nodes[node, 1]
+    seed_d, seed_i = d2[start:end].copy(), np.arange(end - start)
+    bound = cup_kernels.select(seed_d, seed_i, end - start, k) if end - start > k else np.inf
+    kept = np.flatnonzero(d2 <= bound)
+    kept_d = d2[kept]
+    if kept.size > 2 * k and bound > 0.0:
+        bins = (kept_d * (64.0 / bound)).astype(np.int64)
+        top = int(np.searchsorted(np.cumsum(np.bincount(bins, minlength=65)), k))
+        kept, kept_d = kept[bins <= top], kept_d[bins <= top]
+    kept, kept_d = kept.copy(), kept_d.copy()
+    if kept.size > k:
+        cup_kernels.select(kept_d, kept, kept.size, k)
+    return kept_d[:k], index[kept[:k]]
+
+
+@needs_numba
+@pytest.mark.parametrize("grid", [False, True])
+def test_scan_is_the_previous_scan_bit_for_bit(grid: bool) -> None:
+    """The scan's answers, their order included (llr's sums run in it), are those of the previous algorithm."""
+    points = _points(2000, seed=11, grid=grid)
+    tree = KDTree(points)
+    rng = np.random.default_rng(12)
+    queries = np.vstack([points[rng.integers(0, 2000, 150)] + rng.normal(size=(150, 6)) * 0.05,
+                         rng.normal(size=(40, 6)) * 3.0, points[:10]])
+    for k in (61, 5):
+        for q in queries:
+            d2, idx = cup_kernels.knn_scan(*tree.args, q, k)
+            ref_d2, ref_idx = _scan_before(tree.points_t, tree.nodes, tree.boxes, tree.index, q, k)
+            assert np.array_equal(d2, ref_d2) and np.array_equal(idx, ref_idx)

@@ -62,6 +62,20 @@ CalibrationSource = CalibrationDataset | str | Path | Mapping[str, Any] | None
 
 #: whether this process has compiled the step's kernels (:meth:`QPAgent.warm_up`)
 _KERNELS_WARM = False
+#: a whole step's ``info`` (:meth:`QPAgent._whole_act`): every key in act()'s order, with the values every whole step
+#: shares (its first control problem solved by DAQP, its estimate condensed, no degradation); None where each step
+#: writes its own
+_WHOLE_INFO: dict[str, Any] = {
+    "estimated_angle": None, "estimated_object_rotation": None, "estimated_object_position": None,
+    "planned_forces": None, "planned_velocity": None, "goal": None, "normal_threshold": None,
+    "controller_status": "optimal", "controller_backend": "daqp", "hold": False, "tared": None, "failures": None,
+    "degradation": "none", "degradations": None,
+    "estimated_contact_offset": None, "start_offset": None, "table_offset": None, "stiffness_scale": None,
+    "estimated_displacement": None, "measured_displacement": None, "contact_wrench": None,
+    "estimator_status": "optimal", "estimator_backend": "condensed", "estimator_solve_time": None, "friction": None,
+    "cone_violation": 0.0, "crosscheck_gap": None,
+    "estimate_time": None, "control_time": None, "controller_solve_time": None, "act_time": None,
+}
 
 def task_preset(task: Task) -> str:
     """The preset whose cup the task's calibration comes from (a task that is no preset: ``"light"``'s cup)."""
@@ -229,23 +243,19 @@ class SuctionCupQP(EffectorQP):
             return None  # the rest's readings (preload_stiffness) are the per-call step's
         return self.fused.whole_step(obs, tare, action_scale)
 
-    def whole_report(self, final: Array, measured: Array, solve_time: float) -> dict[str, Any]:
-        """:meth:`report` of a whole step (its estimate solved condensed, its plan the first problem's)."""
-        return {
-            "estimated_contact_offset": self.estimator.contact_offset,
-            "start_offset": self.start_offset,
-            "table_offset": self.estimator.table_offset,
-            "stiffness_scale": self.controller.stiffness_scale,
-            "estimated_displacement": final[step_kernels.X_AT:step_kernels.STATE_SIZE],
-            "measured_displacement": measured,
-            "contact_wrench": final[step_kernels.STATE_SIZE:],
-            "estimator_status": "optimal",
-            "estimator_backend": "condensed",
-            "estimator_solve_time": solve_time,
-            "friction": self.controller.friction,
-            "cone_violation": 0.0,
-            "crosscheck_gap": None,
-        }
+    def whole_report(self, info: dict[str, Any], final: Array, measured: Array, solve_time: float) -> None:
+        """:meth:`report`'s entries of a whole step (its estimate solved condensed, its plan the first problem's),
+        written into ``info`` (a copy of :data:`_WHOLE_INFO`, whose key order they keep): cheaper than a new dict
+        merged into act()'s."""
+        info["estimated_contact_offset"] = self.estimator.contact_offset
+        info["start_offset"] = self.start_offset
+        info["table_offset"] = self.estimator.table_offset
+        info["stiffness_scale"] = self.controller.stiffness_scale
+        info["estimated_displacement"] = final[step_kernels.X_AT:step_kernels.STATE_SIZE]
+        info["measured_displacement"] = measured
+        info["contact_wrench"] = final[step_kernels.STATE_SIZE:]
+        info["estimator_solve_time"] = solve_time
+        info["friction"] = self.controller.friction
 
     def _believe_start_height(self, wrist_position: Array, wrist_rotation: Array, reading: Array) -> None:
         """At the first observation: where the block's top is, from the wrist's pose and the F/T (the rig's own)."""
@@ -524,34 +534,34 @@ class QPAgent:
 
 
     def _whole_act(self, whole: tuple[Any, ...], start: float) -> NDArray[np.float32]:
-        """act()'s bookkeeping and ``info`` after a whole step (:meth:`SuctionCupQP.whole_step`): as :meth:`act`'s."""
+        """act()'s bookkeeping and ``info`` after a whole step (:meth:`SuctionCupQP.whole_step`): as :meth:`act`'s.
+
+        ``info`` is a copy of :data:`_WHOLE_INFO` (the entries every whole step shares, the keys in their order)
+        with this step's entries written in: a dict literal of 30 entries and a merged one cost several times that.
+        """
         action, out, goal, threshold, prepare_time, solve_time = whole
         end = time.perf_counter()
         self.steps += 1
         effector_qp = self.effector_qp
         assert isinstance(effector_qp, SuctionCupQP)
         final = out[whole_step.OUT_FINAL:whole_step.OUT_XM]
-        self.info = {
-            "estimated_angle": effector_qp.estimator.angle,
-            "estimated_object_rotation": final[step_kernels.R_O:step_kernels.R_O + 9].reshape(3, 3),
-            "estimated_object_position": final[step_kernels.P_O:step_kernels.P_O + 3],
-            "planned_forces": out[12:24],
-            "planned_velocity": out[:12],
-            "goal": goal,
-            "normal_threshold": threshold,
-            "controller_status": "optimal",
-            "controller_backend": "daqp",
-            "hold": False,
-            "tared": self.tared,
-            "failures": self.failures,
-            "degradation": "none",
-            "degradations": dict(self.degradations),
-            **effector_qp.whole_report(final, out[whole_step.OUT_XM:whole_step.OUT_XM + 6], prepare_time),
-            "estimate_time": prepare_time,
-            "control_time": end - start - prepare_time,
-            "controller_solve_time": solve_time,
-            "act_time": end - start,
-        }
+        info = _WHOLE_INFO.copy()
+        info["estimated_angle"] = effector_qp.estimator.angle
+        info["estimated_object_rotation"] = final[step_kernels.R_O:step_kernels.R_O + 9].reshape(3, 3)
+        info["estimated_object_position"] = final[step_kernels.P_O:step_kernels.P_O + 3]
+        info["planned_forces"] = out[12:24]
+        info["planned_velocity"] = out[:12]
+        info["goal"] = goal
+        info["normal_threshold"] = threshold
+        info["tared"] = self.tared
+        info["failures"] = self.failures
+        info["degradations"] = dict(self.degradations)
+        effector_qp.whole_report(info, final, out[whole_step.OUT_XM:whole_step.OUT_XM + 6], prepare_time)
+        info["estimate_time"] = prepare_time
+        info["control_time"] = end - start - prepare_time
+        info["controller_solve_time"] = solve_time
+        info["act_time"] = end - start
+        self.info = info
         return action
 
 

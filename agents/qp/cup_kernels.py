@@ -246,12 +246,13 @@ def knn_scan(points: Array, points_t: Array, index: IntArray, nodes: IntArray, b
             break
         node = child
     n = points_t.shape[1]
-    d2 = np.zeros(n)
-    for j in range(6):  # the same sums, in the same order, as in knn
-        qj = q[j]
-        for p in range(n):
-            diff = points_t[j, p] - qj
-            d2[p] += diff * diff
+    d2 = np.empty(n)
+    for p in range(n):  # the same sums, in the same order, as in knn, in one pass over the points
+        d = 0.0
+        for j in range(6):
+            diff = points_t[j, p] - q[j]
+            d += diff * diff
+        d2[p] = d
     start, size = nodes[node, 0], nodes[node, 1] - nodes[node, 0]
     seed_d = np.empty(size)
     seed_i = np.empty(size, dtype=np.int64)
