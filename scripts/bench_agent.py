@@ -40,6 +40,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import time
 from pathlib import Path
 
@@ -48,7 +49,7 @@ import gymnasium as gym
 import numpy as np
 
 import suction_gym  # noqa: F401  (registers the environments)
-from agents.qp import condensed, step_kernels
+from agents.qp import condensed, cup_kernels, step_kernels, whole_step
 from agents.qp.agent import QPAgent
 
 BACKENDS = ("daqp", "clarabel", "cvxopt")
@@ -154,6 +155,163 @@ def summary(runs: dict[str, dict[str, list]]) -> dict[str, float]:
             if same >= 0 else float("nan"), "whole_actions_as_condensed": whole_same}
 
 
+def _page_faults() -> int:
+    """Minor page faults of the calling thread so far (Linux), else of the process."""
+    return resource.getrusage(getattr(resource, "RUSAGE_THREAD", resource.RUSAGE_SELF)).ru_minflt
+
+
+def _piece_loops() -> dict[str, object]:
+    """Compiled loops that run one piece of the whole step over recorded per-step inputs (no dispatch per call)."""
+    from numba import njit
+
+    @njit(nogil=True)
+    def stiffness(xs, inv_scale, k1, edge, points, points_t, index, nodes, boxes, counts, field, q, weights, idx,
+                  out, repeats):
+        for _ in range(repeats):
+            for i in range(xs.shape[0]):
+                cup_kernels.stiffness_query(xs[i], inv_scale, k1, edge, points, points_t, index, nodes, boxes,
+                                            counts, field, q, weights, idx, out)
+
+    @njit(nogil=True)
+    def displacement(ws_, inv_scale, k1, edge, points, points_t, index, nodes, boxes, moment_rows, reg, q, weights,
+                     idx, moments, beta, prediction, repeats):
+        for _ in range(repeats):
+            for i in range(ws_.shape[0]):
+                cup_kernels.affine_query(ws_[i], inv_scale, k1, edge, points, points_t, index, nodes, boxes,
+                                         moment_rows, reg, q, weights, idx, moments, beta, prediction)
+
+    @njit(nogil=True)
+    def search(qs, points, points_t, index, nodes, boxes, k1, repeats):
+        for _ in range(repeats):
+            for i in range(qs.shape[0]):
+                cup_kernels.search(points, points_t, index, nodes, boxes, qs[i], k1)
+
+    @njit(nogil=True)
+    def linearise(slopes, xs, L, G, H, repeats):
+        for _ in range(repeats):
+            for i in range(xs.shape[0]):
+                step_kernels.linearise(slopes[i], xs[i], whole_step.LENGTH, whole_step.EIG_FLOOR, L, G, H)
+
+    @njit(nogil=True)
+    def eigh(slopes, repeats):
+        for _ in range(repeats):
+            for i in range(slopes.shape[0]):
+                np.linalg.eigh(slopes[i] + slopes[i].T)
+
+    @njit(nogil=True)
+    def condense(vecs, at, const, work, rows, repeats):
+        for _ in range(repeats):
+            for i in range(vecs.shape[0]):
+                condensed.control_condense(vecs[i], at, const, work, rows)
+
+    @njit(nogil=True)
+    def daqp_solves(vecs, at, const, work, rows, floats, ints, repeats):
+        for _ in range(repeats):
+            for i in range(vecs.shape[0]):
+                condensed.control_condense(vecs[i], at, const, work, rows)
+                whole_step.solve_daqp(floats, ints)
+
+    return {"stiffness": stiffness, "displacement": displacement, "search": search, "linearise": linearise,
+            "eigh": eigh, "condense": condense, "daqp": daqp_solves}
+
+
+def breakdown(preset: str, task: str, seed: int, repeats: int) -> dict[str, float]:
+    """Where the whole step's act() goes (µs, medians): live and replayed, the kernel call's wall time and the Python
+    around it, minor page faults per act(), act() after 8 MB of data written or a second env's physics step between
+    calls, and the kernel's pieces in compiled loops over the episode's recorded inputs."""
+    env = gym.make("suction_gym/BlockTilt-v0", task=task)
+    agent = QPAgent(preset, calibration=QUIET)
+    runs: dict[str, dict[str, list[float]]] = {}
+
+    def record(mode: str, obs: np.ndarray) -> np.ndarray:
+        row = runs.setdefault(mode, {"act": [], "kernel": [], "faults": []})
+        faults = _page_faults()
+        begin = time.thread_time_ns()
+        action = agent.act(obs)
+        row["act"].append((time.thread_time_ns() - begin) / 1e3)
+        row["faults"].append(_page_faults() - faults)
+        whole = agent.info["estimator_backend"] == "condensed" and agent.info["controller_backend"] == "daqp"
+        row["kernel"].append(agent.info["estimate_time"] * 1e6 if whole else np.nan)
+        return action
+
+    observations: list[np.ndarray] = []
+    inputs: dict[str, list[np.ndarray]] = {"x": [], "w": [], "slope": [], "ctl": [], "q0": [], "q1": []}
+    for episode in range(max(repeats, 1)):
+        obs, _ = env.reset(seed=seed)
+        agent.reset(env)
+        done = False
+        while not done:
+            if episode == 0:
+                observations.append(obs)
+            obs, _, terminated, truncated, _ = env.step(record("live", obs))
+            done = terminated or truncated
+    other = gym.make("suction_gym/BlockTilt-v0", task=task)
+    other.reset(seed=seed + 1)
+    data = np.ones(1 << 20)  # 8 MB
+    fused = agent.effector_qp.fused
+    for mode in ("replayed", "replayed, 8 MB written between", "replayed, another env's step between"):
+        for _ in range(repeats):
+            env.reset(seed=seed)
+            agent.reset(env)
+            for obs in observations:
+                if mode.endswith("8 MB written between"):
+                    data += 1.0
+                elif mode.endswith("step between"):
+                    other.step(np.zeros(6, dtype=np.float32))
+                record(mode, obs)
+                b = fused._whole if fused is not None else None
+                if mode == "replayed" and b is not None and agent.info["estimator_backend"] == "condensed":
+                    f = b.floats
+                    inputs["x"].append(f[whole_step.F_XLIN:whole_step.F_XLIN + 6].copy())
+                    w_at = whole_step.F_STEP + condensed.STEP_W
+                    inputs["w"].append(f[w_at:w_at + 6].copy())
+                    inputs["slope"].append(f[whole_step.F_SLOPE:whole_step.F_SLOPE + 36].reshape(6, 6).copy())
+                    inputs["ctl"].append(agent.controller.qp.parameter_vector.copy())
+                    for side, base in (("q0", whole_step.I_FORWARD), ("q1", whole_step.I_INVERSE)):
+                        at = b.ints[base + whole_step.SIDE_Q]
+                        inputs[side].append(f[at:at + 6].copy())
+    other.close()
+    env.close()
+    out: dict[str, float] = {}
+    for mode, row in runs.items():
+        out[f"{mode}: act()"] = float(np.median(row["act"]))
+        out[f"{mode}: the kernel call (wall)"] = float(np.nanmedian(row["kernel"]))
+        out[f"{mode}: act() less the kernel call"] = out[f"{mode}: act()"] - out[f"{mode}: the kernel call (wall)"]
+        out[f"{mode}: page faults per act(), median"] = float(np.median(row["faults"]))
+        out[f"{mode}: page faults per act(), mean"] = float(np.mean(row["faults"]))
+    if fused is None or fused._whole is None or not inputs["x"]:
+        return out
+    b = fused._whole
+    loops = _piece_loops()
+    stiffness_args, inverse_args = agent.effector_qp.model.query_arguments()
+    arrays = {key: np.ascontiguousarray(np.array(values)) for key, values in inputs.items()}
+    steps = arrays["x"].shape[0]
+    ctl_at = b.ints[whole_step.I_CTL_AT:whole_step.I_CTL_AT + len(step_kernels.CONTROLLER_PARAMETERS)].copy()
+    const = b.floats[b.ints[whole_step.I_CONST]:b.ints[whole_step.I_CONST] + b.ints[whole_step.I_CONST_SIZE]].copy()
+    rows = int(b.ints[whole_step.I_ROWS])
+    calls = {
+        "stiffness query (search + blend)": ("stiffness", (arrays["x"], *stiffness_args, np.empty((6, 6)))),
+        "displacement query (search + affine fit)": ("displacement", (arrays["w"], *inverse_args, np.empty(6))),
+        "stiffness search alone": ("search", (arrays["q0"], *stiffness_args[3:8], stiffness_args[1])),
+        "displacement search alone": ("search", (arrays["q1"], *inverse_args[3:8], inverse_args[1])),
+        "linearise (its eigh too)": ("linearise", (arrays["slope"], arrays["x"], np.empty((6, 6)), np.empty((6, 6)),
+                                                   np.empty((6, 6)))),
+        "eigh alone": ("eigh", (arrays["slope"],)),
+        "control QP condensed": ("condense", (arrays["ctl"], ctl_at, const, b.work, rows)),
+        "condensed + DAQP": ("daqp", (arrays["ctl"], ctl_at, const, b.work, rows, b.floats, b.ints)),
+    }
+    for label, (name, args) in calls.items():
+        loop = loops[name]
+        loop(*args, 1)  # compile
+        best = np.inf
+        for _ in range(5):
+            begin = time.thread_time_ns()
+            loop(*args, 5)
+            best = min(best, (time.thread_time_ns() - begin) / 1e3 / (5 * steps))
+        out[f"piece: {label}"] = float(best)
+    return out
+
+
 def time_backend(env: gym.Env, observations: list[np.ndarray], preset: str, backend: str,
                  repeats: int) -> dict[str, float]:
     """Replay the observations through an agent on ``backend``; timing statistics (wall, ms) from ``info``."""
@@ -191,9 +349,25 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--backends", nargs="*", default=list(BACKENDS), choices=["daqp", "clarabel", "cvxopt", "osqp"],
                         help="backends to replay through afterwards (none: skip)")
     parser.add_argument("--json", type=Path, default=None, help="write the results here")
+    parser.add_argument("--breakdown", action="store_true",
+                        help="only the whole step: where its act() goes (live, replayed, the kernel call, the Python "
+                             "around it, page faults, caches evicted between calls, the kernel's pieces)")
     args = parser.parse_args(argv)
     if not step_kernels.COMPILED:
         raise SystemExit("numba is not installed: there is no compiled step to time (pip install numba)")
+    if args.breakdown:
+        load_before = os.getloadavg()
+        parts = breakdown(args.preset, args.task, args.seed, args.repeats)
+        load_after = os.getloadavg()
+        print(f"{args.preset} on {args.task!r}, the whole step's act() (CPU time; the kernel call: its wall time from "
+              f"info; medians, us); load average {load_before[0]:.1f} before, {load_after[0]:.1f} after (2 cores)")
+        for key, value in parts.items():
+            print(f"  {key:58s} {value:8.2f}")
+        if args.json is not None:
+            args.json.parent.mkdir(parents=True, exist_ok=True)
+            args.json.write_text(json.dumps({"task": args.task, "preset": args.preset, "load_average": [
+                load_before[0], load_after[0]], "breakdown": parts}, indent=2))
+        return 0
     load_before = os.getloadavg()
     runs = live_and_replayed(args.preset, args.task, args.seed, args.episodes, args.repeats)
     load_after = os.getloadavg()
