@@ -249,15 +249,24 @@ def breakdown(preset: str, task: str, seed: int, repeats: int) -> dict[str, floa
     other.reset(seed=seed + 1)
     data = np.ones(1 << 20)  # 8 MB
     fused = agent.effector_qp.fused
-    for mode in ("replayed", "replayed, 8 MB written between", "replayed, another env's step between"):
+    modes = ("replayed", "replayed, 2 MB written between", "replayed, 8 MB written between",
+             "replayed, 8 MB written, then the step's data read", "replayed, another env's step between")
+    for mode in modes:
         for _ in range(repeats):
             env.reset(seed=seed)
             agent.reset(env)
             for obs in observations:
-                if mode.endswith("8 MB written between"):
+                if "2 MB written" in mode:
+                    data[:1 << 18] += 1.0
+                elif "8 MB written" in mode:
                     data += 1.0
                 elif mode.endswith("step between"):
                     other.step(np.zeros(6, dtype=np.float32))
+                if mode.endswith("data read") and fused is not None and fused._whole is not None:
+                    b = fused._whole  # every array the kernel reads or writes, back into the caches
+                    for array in (b.floats, b.ints, b.work, agent.estimator.qp.parameter_vector,
+                                  agent.controller.qp.parameter_vector, *b.daqp_data):
+                        array.sum()
                 record(mode, obs)
                 b = fused._whole if fused is not None else None
                 if mode == "replayed" and b is not None and agent.info["estimator_backend"] == "condensed":
