@@ -215,10 +215,29 @@ def _piece_loops() -> dict[str, object]:
             "eigh": eigh, "condense": condense, "daqp": daqp_solves}
 
 
+def _streamed_data(b: whole_step.WholeStepBuffers, agent: QPAgent) -> list[np.ndarray]:
+    """What the whole step reads in full or writes: the float buffer's head (state, scratch, results), both
+    searches' points (transposed: the scan streams them) and trees' boxes, the integer buffer, the QPs' parameter
+    and work vectors, DAQP's data (not the 61 rows of the stiffness field and moments each query gathers)."""
+    f, i = b.floats, b.ints
+    arrays = [f[:whole_step.F_HEAD], i, b.work, agent.estimator.qp.parameter_vector,
+              agent.controller.qp.parameter_vector, *b.daqp_data]
+    for base in (whole_step.I_FORWARD, whole_step.I_INVERSE):
+        n, nt, nn = i[base + whole_step.SIDE_N], i[base + whole_step.SIDE_NT], i[base + whole_step.SIDE_NN]
+        at = i[base + whole_step.SIDE_POINTS_T]
+        arrays.append(f[at:at + 6 * nt])
+        at = i[base + whole_step.SIDE_BOXES]
+        arrays.append(f[at:at + 12 * nn])
+        at = i[base + whole_step.SIDE_POINTS]
+        arrays.append(f[at:at + 6 * n])
+    return arrays
+
+
 def breakdown(preset: str, task: str, seed: int, repeats: int) -> dict[str, float]:
     """Where the whole step's act() goes (µs, medians): live and replayed, the kernel call's wall time and the Python
-    around it, minor page faults per act(), act() after 8 MB of data written or a second env's physics step between
-    calls, and the kernel's pieces in compiled loops over the episode's recorded inputs."""
+    around it, minor page faults per act(), act() after 2 or 8 MB of data written (then, once, the step's streamed
+    data read back: :func:`_streamed_data`) or a second env's physics step between calls, and the kernel's pieces
+    in compiled loops over the episode's recorded inputs."""
     env = gym.make("suction_gym/BlockTilt-v0", task=task)
     agent = QPAgent(preset, calibration=QUIET)
     runs: dict[str, dict[str, list[float]]] = {}
@@ -262,13 +281,11 @@ def breakdown(preset: str, task: str, seed: int, repeats: int) -> dict[str, floa
                     data += 1.0
                 elif mode.endswith("step between"):
                     other.step(np.zeros(6, dtype=np.float32))
-                if mode.endswith("data read") and fused is not None and fused._whole is not None:
-                    b = fused._whole  # every array the kernel reads or writes, back into the caches
-                    for array in (b.floats, b.ints, b.work, agent.estimator.qp.parameter_vector,
-                                  agent.controller.qp.parameter_vector, *b.daqp_data):
+                if mode.endswith("data read") and fused is not None and fused.whole_buffers is not None:
+                    for array in _streamed_data(fused.whole_buffers, agent):
                         array.sum()
                 record(mode, obs)
-                b = fused._whole if fused is not None else None
+                b = fused.whole_buffers if fused is not None else None
                 if mode == "replayed" and b is not None and agent.info["estimator_backend"] == "condensed":
                     f = b.floats
                     inputs["x"].append(f[whole_step.F_XLIN:whole_step.F_XLIN + 6].copy())
@@ -288,9 +305,9 @@ def breakdown(preset: str, task: str, seed: int, repeats: int) -> dict[str, floa
         out[f"{mode}: act() less the kernel call"] = out[f"{mode}: act()"] - out[f"{mode}: the kernel call (wall)"]
         out[f"{mode}: page faults per act(), median"] = float(np.median(row["faults"]))
         out[f"{mode}: page faults per act(), mean"] = float(np.mean(row["faults"]))
-    if fused is None or fused._whole is None or not inputs["x"]:
+    if fused is None or fused.whole_buffers is None or not inputs["x"]:
         return out
-    b = fused._whole
+    b = fused.whole_buffers
     loops = _piece_loops()
     stiffness_args, inverse_args = agent.effector_qp.model.query_arguments()
     arrays = {key: np.ascontiguousarray(np.array(values)) for key, values in inputs.items()}

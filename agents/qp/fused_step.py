@@ -153,6 +153,11 @@ class FusedCupStep:
             if _control_condensable(self.controller):
                 self.controller.qp.condensed = condensed.CondensedControl(self.controller, self._ctl_at)
 
+    @property
+    def whole_buffers(self) -> ws.WholeStepBuffers | None:
+        """The whole step's buffers as the last whole step left them (None before one): for benchmarks."""
+        return self._whole
+
     def condensed_problems(self) -> tuple[tuple[Any, ...] | None, tuple[Any, ...] | None]:
         """The last step's condensed problems: :func:`agents.qp.condensed.estimation_solve`'s arguments and
         ``daqp.solve``'s for the control QP (each None where that QP is solved in full)."""
