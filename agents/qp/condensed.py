@@ -42,6 +42,7 @@ from typing import Any
 import daqp
 import numpy as np
 
+from agents.qp import fast_qp, jit
 from agents.qp import step_kernels as sk
 from agents.qp.fast_qp import _DAQP_OK, _INFINITY, QPResult
 from agents.qp.jit import Array, IntArray
@@ -663,3 +664,7 @@ class CondensedControl:
             warnings.warn("the condensed control QP disagrees with the full one on its first solve: the full problem "
                           "is solved from now on (agents/qp/condensed.py is written for another problem)", stacklevel=3)
         return agree
+
+
+# the kernels above inline the step's kernels and the solver's constants
+jit.guard_cache(__name__, sk, fast_qp, jit)

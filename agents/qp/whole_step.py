@@ -43,7 +43,7 @@ from typing import Any
 
 import numpy as np
 
-from agents.qp import condensed, cup_kernels
+from agents.qp import condensed, cup_kernels, jit, local_model
 from agents.qp import step_kernels as sk
 from agents.qp.jit import COMPILED, Array, IntArray
 from agents.qp.jit import njit as _njit
@@ -410,3 +410,7 @@ def step(obs: Array, floats: Array, ints: IntArray, est_vec: Array, ctl_vec: Arr
     if not finish(z, floats, ints, work, action):
         return NOT_FINITE
     return READY
+
+
+# the kernels above inline the cup model's, the step's and the condensed QPs' kernels and constants
+jit.guard_cache(__name__, cup_kernels, sk, condensed, local_model, jit)
