@@ -144,7 +144,6 @@ class SuctionCupQP(EffectorQP):
         self.controller = TiltController(kinematics, task, config.controller)
         #: the cones at the told friction, no margin: the block is not liftable within it (drop_unliftable_margin)
         self.margin_dropped = False
-        self._margin_friction = self.controller.friction  # eq. 9's coefficient with the margin
         self._margin_key: tuple[Any, ...] | None = None  # what the margin was decided on: the cup's data, the task
         #: the step on the compiled kernels (agents.qp.fused_step), or None: the numpy path
         self.fused: FusedCupStep | None = None
@@ -166,11 +165,11 @@ class SuctionCupQP(EffectorQP):
         """Whether the believed block lifts off within the seal's planning limits only with a push beyond the
         cup's calibration data at the margin's cones, but within it at the told friction's."""
         ctl = self.controller
-        if self._margin_friction >= ctl.told_friction:
+        if ctl.margin_friction >= ctl.told_friction:
             return False
         reserve = self.config.controller.seal_margin
         max_push = self.model.max_push
-        within_margin = liftable(task, self._margin_friction, reserve, max_push)
+        within_margin = liftable(task, ctl.margin_friction, reserve, max_push)
         return not within_margin and liftable(task, ctl.told_friction, reserve, max_push)
 
     def reset(self, task: Task) -> None:
@@ -179,7 +178,7 @@ class SuctionCupQP(EffectorQP):
             self._margin_key = key
             self.margin_dropped = self._unliftable_within_margin(task)
         ctl = self.controller
-        ctl.friction = ctl.told_friction if self.margin_dropped else self._margin_friction
+        ctl.friction = ctl.told_friction if self.margin_dropped else ctl.margin_friction
         self.estimator.reset(0.0)
         self.controller.reset(quat_to_matrix(task.initial_wrist_quat))
         if self.fused is not None:

@@ -86,6 +86,7 @@ class TiltController(ContactSchedule):
         told = float(task.friction if config.friction is None else config.friction)
         mu = told * (1.0 - config.friction_margin)  # eq. 9's coefficient: the told friction less the margin
         self.told_friction = told
+        self.margin_friction = mu  # the cones with the margin (the agent may plan at the told friction instead)
         self.friction = mu
         self.velocity_bound = np.asarray(task.action_scale, dtype=np.float64) * config.velocity_bound_fraction
         v = cp.Variable(12, name="v")
