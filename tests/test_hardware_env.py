@@ -88,17 +88,23 @@ def test_step_and_cycle_motion_limits(twin: TwinProcess, fresh: gym.Env) -> None
     _, _, terminated, _, info = fresh.step(np.array([1.0, -1.0, 0.0, 0.0, 0.0, 0.0]))  # 7.1 mm > 6 mm per step
     assert not terminated and info["step_clamped"]
     assert np.linalg.norm(info["commanded_position"] - before) == pytest.approx(0.006, abs=1e-9)
-    streamed = np.array([p for t, p, _ in list(twin.egm.sensor_poses) if t >= since])
-    cycle = np.linalg.norm(np.diff(streamed, axis=0), axis=1)
-    assert cycle.max() <= fresh.unwrapped.safety.max_cycle_translation + 1e-9  # 0.5 mm per 4 ms
     assert fresh.unwrapped.egm.status().rate_limited > 0
-    # and the robot got there (rate-limited at 0.5 mm per 4 ms cycle: allow a loaded machine a moment)
+    # the robot gets there (rate-limited at 0.5 mm per 4 ms cycle: allow a loaded machine a moment), and only then
+    # are all the set-points of the motion in the twin's log: read at once, a starved twin may not have them yet
     deadline = time.monotonic() + 1.0
     position, _ = twin.robot_pose_task()
     while np.abs(position - info["commanded_position"]).max() > 5e-4 and time.monotonic() < deadline:
         time.sleep(0.01)
         position, _ = twin.robot_pose_task()
     np.testing.assert_allclose(position, info["commanded_position"], atol=5e-4)
+    time.sleep(0.05)  # the set-points of the motion's last cycles, and a few of the hold after it
+    log = list(twin.egm.sensor_poses)
+    first = next((i for i, (t, _, _) in enumerate(log) if t >= since), len(log))
+    streamed = np.array([p for _, p, _ in log[max(first - 1, 0):]]).reshape(-1, 3)  # from the hold before the step
+    span = np.linalg.norm(streamed[-1] - streamed[0]) if len(streamed) else 0.0
+    assert span == pytest.approx(0.006, abs=1e-5), f"the twin's log covers {span * 1e3:.3f} mm of the 6 mm motion"
+    cycle = np.linalg.norm(np.diff(streamed, axis=0), axis=1)
+    assert cycle.max() <= fresh.unwrapped.safety.max_cycle_translation + 1e-9  # 0.5 mm per 4 ms
 
 
 def test_workspace_box_refuses_a_commanded_pose(twin: TwinProcess, fresh: gym.Env) -> None:
