@@ -27,6 +27,18 @@ SHARED_TWIN_RIG = {
 }
 
 
+def settled_position(twin: TwinProcess, timeout: float = 0.5) -> np.ndarray:
+    """The wrist's position once it has stopped: two reads 20 ms apart agree (a loaded machine may lag a cycle more)."""
+    deadline = time.monotonic() + timeout
+    position = twin.robot_pose_task()[0]
+    while True:
+        time.sleep(0.02)
+        again = twin.robot_pose_task()[0]
+        if np.abs(again - position).max() <= 1e-9 or time.monotonic() > deadline:
+            return again
+        position = again
+
+
 # ---------------------------------------------------------------------- API
 def test_spaces_and_task_equal_the_simulations(make_real_env, twin: TwinProcess) -> None:
     for kwargs in ({}, {"task": "heavy", "finger_offset": 0.005, "target_angle_deg": 45.0}):
@@ -112,8 +124,7 @@ def test_workspace_box_refuses_a_commanded_pose(twin: TwinProcess, fresh: gym.En
     for _ in range(3):
         _, _, terminated, _, info = fresh.step(up)
         assert not terminated, info["fault"]
-    time.sleep(0.03)
-    held = twin.robot_pose_task()[0]
+    held = settled_position(twin)
     _, reward, terminated, _, info = fresh.step(up)
     assert terminated and info["fault"].startswith("workspace:") and "box" in info["fault"]
     assert info["reward_terms"]["failure"] < 0
@@ -139,8 +150,7 @@ def test_measured_pose_outside_the_box_is_a_fault_and_the_robot_holds(twin: Twin
         if terminated:
             break
     assert terminated and info["fault"] == "egm:measured_pose_unsafe"
-    time.sleep(0.03)  # the robot reaches the held set-point (it lags a cycle)
-    held = twin.robot_pose_task()[0]
+    held = settled_position(twin)  # the robot reaches the held set-point (it lags a cycle)
     time.sleep(0.1)
     np.testing.assert_allclose(twin.robot_pose_task()[0], held, atol=1e-9)
 
@@ -164,8 +174,7 @@ def test_watchdogs_and_status_word_end_the_episode_and_the_robot_holds(twin: Twi
     assert time.monotonic() - start < fresh.unwrapped.safety.ft_timeout + 0.15
     if "rdt_status" in fault:
         assert "saturation" in info["fault"]
-    time.sleep(0.03)
-    held = twin.robot_pose_task()[0]
+    held = settled_position(twin)
     time.sleep(0.1)
     np.testing.assert_allclose(twin.robot_pose_task()[0], held, atol=1e-9)
 
