@@ -393,7 +393,6 @@ class QPAgent:
         self.effector = effector
         self.failures = 0
         self.steps = 0
-        self.degradations = dict.fromkeys(DEGRADATIONS, 0)
         self.info = {}
         self._tare = np.zeros(6)
         self.tared = False
