@@ -118,6 +118,16 @@ def test_an_exception_inside_step_shuts_down_cleanly(make_real_env, own_twin: Tw
     env.close()
 
 
+def test_a_reset_that_ends_on_a_wrench_names_the_wrench_and_its_levels(own_twin: TwinProcess) -> None:
+    own_twin.faults.wrench_offset = (0.0, 0.0, -45.0, 0.0, 0.0, 0.0)  # beyond the 40 N retreat level, never biased
+    overrides = {**own_twin.rig_overrides(), "episode": {"bias_on_reset": False}}
+    env = gym.make(REAL_ENV_ID, config=own_twin.rig, overrides=overrides)
+    try:
+        with pytest.raises(HardwareError, match=r"reset failed: wrench_retreat: \|F\| 4[4-6]\.\d N, .*retreat 40 N"):
+            env.reset(seed=0)
+    finally:
+        env.close()
+
 def _normal_scheduling() -> None:
     """A script under test starts at normal scheduling, as a user's would (this process may be real-time)."""
     os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))

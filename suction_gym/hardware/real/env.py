@@ -181,6 +181,7 @@ class BlockTiltRealEnv(gym.Env):
         self._last_obs = np.zeros(OBSERVATION_SIZE)
         self._estimate: float | None = None
         self._wrench_checks = True
+        self._fault_wrench: NDArray[np.float64] | None = None  # the compensated wrench of the env's last wrench fault
         self._watch_quat = np.asarray(self.task.initial_wrist_quat, dtype=np.float64).copy()  # for the F/T thread
         self._ft_records = 0
         self._ft_level = LEVEL_NONE
@@ -311,8 +312,10 @@ class BlockTiltRealEnv(gym.Env):
         if self._wrench_checks:
             samples, _ = self.netft.latest(self.pipeline.config.average_samples)
             if len(samples):
-                level = wrench_level(self.safety, self.pipeline.wrench(samples, st.quat))
+                wrench = self.pipeline.wrench(samples, st.quat)
+                level = wrench_level(self.safety, wrench)
                 if level is not None:
+                    self._fault_wrench = wrench
                     return f"wrench_{level}"
         return None
 
@@ -403,6 +406,14 @@ class BlockTiltRealEnv(gym.Env):
         return self._on_fault(f"egm_motion_lost: a reset motion was cancelled by EGM gaps "
                               f"{1 + self.RESET_MOTION_RETRIES} times")
 
+    def _wrench_detail(self, fault: str) -> str:
+        """For a wrench fault, the wrench that caused it against the levels it passed; else nothing."""
+        if not fault.startswith("wrench_") or self._fault_wrench is None:
+            return ""
+        w, sc = self._fault_wrench, self.safety
+        return (f": |F| {np.linalg.norm(w[:3]):.1f} N, |T| {np.linalg.norm(w[3:]):.3f} N m (hold {sc.force_hold:g} N, "
+                f"{sc.torque_hold:g} N m; retreat {sc.force_retreat:g} N, {sc.torque_retreat:g} N m)")
+
     def _settle(self, duration: float) -> str | None:
         self.egm.hold()
         return self._monitor(time.monotonic() + duration)
@@ -450,6 +461,7 @@ class BlockTiltRealEnv(gym.Env):
             raise HardwareError(f"the EGM worker did not clear its fault {self.egm.status().fault!r} within "
                                 f"{self.episode_config.egm_start_timeout} s")
         self._fault = None
+        self._fault_wrench = None
         self._step_count = 0
         ep = self.episode_config
         st = self.egm.status()
@@ -486,8 +498,9 @@ class BlockTiltRealEnv(gym.Env):
             self._wrench_checks = True
         if fault is not None:
             st = self.egm.status()
-            raise HardwareError(f"reset failed: {fault} (EGM age {st.age:.3f} s, {st.counters()}; F/T age "
-                                f"{self.netft.healthy_age():.3f} s, {self.netft.stats.as_dict()})")
+            raise HardwareError(f"reset failed: {fault}{self._wrench_detail(fault)} (EGM age {st.age:.3f} s, "
+                                f"{st.counters()}; F/T age {self.netft.healthy_age():.3f} s, "
+                                f"{self.netft.stats.as_dict()})")
         st = self.egm.status()
         self._cmd_p, self._cmd_q = st.commanded_position, st.commanded_quat
         obs = self._observe(st)
